@@ -1,0 +1,57 @@
+# flatcell: `make run` sets everything up and starts the app; `make test` runs every test.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+PY_STAMP := $(VENV)/.installed
+FE_STAMP := frontend/node_modules/.installed
+FE_BUILD := frontend/dist/index.html
+FE_SRC   := $(wildcard frontend/src/*.ts frontend/src/*.css) frontend/index.html frontend/vite.config.ts
+
+export MUJOCO_GL ?= egl
+
+.PHONY: setup run test test-py test-fe browser migrate build clean
+
+setup: $(PY_STAMP) $(FE_BUILD)
+
+$(PY_STAMP): requirements.lock pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -r requirements.lock
+	$(BIN)/pip install --quiet --no-deps --no-build-isolation -e .
+	touch $@
+
+$(FE_STAMP): frontend/package.json frontend/package-lock.json
+	cd frontend && npm ci --no-audit --no-fund --loglevel=error
+	touch $@
+
+$(FE_BUILD): $(FE_STAMP) $(FE_SRC)
+	cd frontend && npm run build --silent
+
+build: $(FE_BUILD)
+
+migrate: $(PY_STAMP)
+	$(BIN)/flatcell db upgrade
+
+run: setup migrate
+	$(BIN)/flatcell bootstrap
+	@echo ""
+	@echo "  annotate:  http://$${FLATCELL_API_HOST:-127.0.0.1}:$${FLATCELL_API_PORT:-8000}/"
+	@echo "  API docs:  http://$${FLATCELL_API_HOST:-127.0.0.1}:$${FLATCELL_API_PORT:-8000}/docs"
+	@echo ""
+	exec $(BIN)/flatcell serve
+
+# Debian's Chromium for the browser tests (Playwright drives it; its own download is not used).
+browser:
+	@command -v chromium >/dev/null || { apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
+
+test-fe: $(FE_STAMP)
+	cd frontend && npm test --silent
+
+test-py: setup browser
+	$(BIN)/pytest
+
+test: test-fe test-py
+
+clean:
+	rm -rf $(VENV) frontend/node_modules frontend/dist

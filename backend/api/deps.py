@@ -1,0 +1,93 @@
+"""Dependencies: settings, database sessions, the image store and the caller's key."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Request, status
+from sqlalchemy.orm import Session
+
+from flatcell.auth import resolve_key
+from flatcell.config import Settings
+from flatcell.db.models import Annotator, Role
+from flatcell.db.session import Database
+from flatcell.images import ImageStore
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_store(request: Request) -> ImageStore:
+    return request.app.state.store
+
+
+def _db(request: Request) -> Database:
+    return request.app.state.db
+
+
+def get_read_session(request: Request) -> Iterator[Session]:
+    with _db(request).session() as session:
+        yield session
+
+
+def get_write_session(request: Request) -> Iterator[Session]:
+    with _db(request).session(write=True) as session:
+        yield session
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+StoreDep = Annotated[ImageStore, Depends(get_store)]
+ReadSession = Annotated[Session, Depends(get_read_session)]
+WriteSession = Annotated[Session, Depends(get_write_session)]
+
+
+def _key_from(request: Request) -> str | None:
+    key = request.headers.get("x-api-key")
+    if key:
+        return key.strip()
+    auth = request.headers.get("authorization", "")
+    scheme, _, value = auth.partition(" ")
+    if scheme.lower() == "bearer" and value:
+        return value.strip()
+    return None
+
+
+def get_current_user(request: Request) -> Annotator:
+    key = _key_from(request)
+    if key is None:
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            "missing API key: send it as the X-API-Key header or as Authorization: Bearer <key>",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+    with _db(request).session() as session:
+        user = resolve_key(session, key)
+    if user is None:
+        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "unknown or revoked API key",
+                            headers={"WWW-Authenticate": "Bearer"})
+    return user
+
+
+CurrentUser = Annotated[Annotator, Depends(get_current_user)]
+
+
+def require(*roles: Role) -> Callable[[Annotator], Annotator]:
+    names = " or ".join(r.value for r in roles)
+
+    def check(user: CurrentUser) -> Annotator:
+        if user.role not in roles:
+            raise HTTPException(
+                status.HTTP_403_FORBIDDEN,
+                f"this needs a {names} key; yours is a {user.role.value} key",
+            )
+        return user
+
+    return check
+
+
+Labeller = Annotated[Annotator, Depends(require(Role.demonstrator, Role.supervisor, Role.admin))]
+Supervisor = Annotated[Annotator, Depends(require(Role.supervisor, Role.admin))]
+Uploader = Annotated[Annotator, Depends(require(Role.supervisor, Role.client, Role.admin))]
+Admin = Annotated[Annotator, Depends(require(Role.admin))]

@@ -1,0 +1,33 @@
+"""Administration: annotators and their API keys."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from sqlalchemy import select
+
+from backend.api.deps import Admin, ReadSession, WriteSession
+from backend.api.schemas import AnnotatorPublic, KeyCreate, KeyCreated, ListOf
+from flatcell.auth import create_key, revoke_key
+from flatcell.db.models import Annotator
+
+router = APIRouter(prefix="/admin", tags=["admin"])
+
+
+@router.post("/keys", status_code=201, response_model=KeyCreated)
+def new_key(session: WriteSession, _: Admin, body: KeyCreate) -> KeyCreated:
+    """Create an annotator (if new) and a key for it. The key is shown only in this response."""
+    annotator, key = create_key(session, body.name, body.role)
+    return KeyCreated(annotator=AnnotatorPublic.model_validate(annotator), key=key,
+                      prefix=key.split("_")[1])
+
+
+@router.post("/keys/{prefix}/revoke", status_code=204)
+def revoke(session: WriteSession, _: Admin, prefix: str) -> None:
+    revoke_key(session, prefix)
+
+
+@router.get("/annotators", response_model=ListOf[AnnotatorPublic])
+def annotators(session: ReadSession, _: Admin) -> object:
+    rows = list(session.scalars(select(Annotator).order_by(Annotator.id)))
+    return ListOf[AnnotatorPublic](data=[AnnotatorPublic.model_validate(r) for r in rows],
+                                   count=len(rows))

@@ -1,0 +1,57 @@
+"""Review: list annotations with filters; supervisors accept or reject labels."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query
+from sqlalchemy import func, select
+from sqlalchemy.orm import selectinload
+
+from backend.api.deps import Labeller, ReadSession, Supervisor, WriteSession
+from backend.api.schemas import AnnotationPublic, ListOf, ReviewRequest
+from flatcell.annotation import service
+from flatcell.db.models import Annotation, AnnotationKind, AnnotationSource, Review, Role
+
+router = APIRouter(prefix="/annotations", tags=["annotations"])
+
+
+@router.get("", response_model=ListOf[AnnotationPublic])
+def list_annotations(
+    session: ReadSession,
+    user: Labeller,
+    annotator_id: int | None = None,
+    image_id: int | None = None,
+    kind: AnnotationKind | None = None,
+    source: AnnotationSource | None = None,
+    review: Review | None = None,
+    include_undone: bool = False,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+) -> object:
+    """Demonstrators see their own annotations; supervisors and admins see everyone's."""
+    if user.role == Role.demonstrator:
+        annotator_id = user.id
+    conds = []
+    for col, val in ((Annotation.annotator_id, annotator_id), (Annotation.image_id, image_id),
+                     (Annotation.kind, kind), (Annotation.source, source),
+                     (Annotation.review, review)):
+        if val is not None:
+            conds.append(col == val)
+    if not include_undone:
+        conds.append(Annotation.undone_at.is_(None))
+    rows = session.scalars(
+        select(Annotation).options(selectinload(Annotation.left), selectinload(Annotation.right))
+        .where(*conds).order_by(Annotation.id).offset(offset).limit(limit)
+    )
+    count = session.scalar(select(func.count(Annotation.id)).where(*conds)) or 0
+    return ListOf[AnnotationPublic](data=[AnnotationPublic.model_validate(r) for r in rows],
+                                    count=count)
+
+
+@router.post("/{annotation_id}/review", response_model=AnnotationPublic)
+def review_annotation(
+    session: WriteSession, user: Supervisor, annotation_id: int, body: ReviewRequest
+) -> object:
+    """Accept or reject a label; rejected labels stay out of every export."""
+    return service.review(session, user, annotation_id, body.verdict, body.note)

@@ -1,0 +1,142 @@
+"""Request and response bodies, kept apart from the table models."""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Generic, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from flatcell.db.models import AnnotationKind, AnnotationSource, Review, Role, Side
+
+T = TypeVar("T")
+
+
+class ListOf(BaseModel, Generic[T]):
+    data: list[T]
+    count: int
+
+
+class ORM(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+
+class AnnotatorPublic(ORM):
+    id: int
+    name: str
+    role: Role
+
+
+class CandidatePublic(ORM):
+    id: int
+    x: int
+    y: int
+    side: Side
+
+
+class ImagePublic(ORM):
+    id: int
+    sha256: str
+    source: str
+    original_name: str | None
+    width: int
+    height: int
+    coverage: float
+    mask_area_px: int
+    full_area_px: int
+    centroid_x: float
+    centroid_y: float
+    created_at: dt.datetime
+    png_url: str = ""
+
+
+class ImageWithCandidates(ImagePublic):
+    candidates: list[CandidatePublic]
+
+
+class UploadedImage(ImagePublic):
+    created: bool = Field(description="false when the same bytes were uploaded before")
+
+
+class Task(BaseModel):
+    """One leased image to label."""
+
+    lease_token: str
+    lease_expires_at: dt.datetime
+    image: ImageWithCandidates
+
+
+class ProgressPublic(BaseModel):
+    labelled: int
+    skipped: int
+    remaining: int
+    total_images: int
+
+
+class NextRequest(BaseModel):
+    exclude: list[int] = Field(default_factory=list, max_length=16,
+                               description="image ids the page already holds (prefetch)")
+
+
+class NextResponse(BaseModel):
+    task: Task | None
+    progress: ProgressPublic
+
+
+class LabelRequest(BaseModel):
+    lease_token: str = Field(min_length=1, max_length=64)
+    left_candidate_id: int
+    right_candidate_id: int
+    lead_time_s: float | None = Field(None, ge=0, le=86400,
+                                      description="seconds the image was on screen")
+
+
+class SkipRequest(BaseModel):
+    lease_token: str = Field(min_length=1, max_length=64)
+    reason: str = Field(min_length=1, max_length=500)
+    lead_time_s: float | None = Field(None, ge=0, le=86400)
+
+
+class AnnotationPublic(ORM):
+    id: int
+    image_id: int
+    annotator_id: int
+    kind: AnnotationKind
+    source: AnnotationSource
+    left_candidate_id: int | None
+    right_candidate_id: int | None
+    left: CandidatePublic | None
+    right: CandidatePublic | None
+    skip_reason: str | None
+    lead_time_s: float | None
+    created_at: dt.datetime
+    undone_at: dt.datetime | None
+    review: Review
+    review_note: str | None
+
+
+class UndoResponse(BaseModel):
+    undone: AnnotationPublic
+    task: Task | None
+
+
+class ReviewRequest(BaseModel):
+    verdict: Review
+    note: str | None = Field(None, max_length=2000)
+
+
+class KeyCreate(BaseModel):
+    name: str = Field(min_length=1, max_length=64)
+    role: Role
+
+
+class KeyCreated(BaseModel):
+    annotator: AnnotatorPublic
+    key: str = Field(description="shown once; only its hash is stored")
+    prefix: str
+
+
+class Health(BaseModel):
+    status: str
+    database: str
+    version: str

@@ -1,0 +1,68 @@
+"""The FastAPI application: /api for the REST service, / for the built frontend."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import APIRouter, FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from backend.api.routes import admin, annotation, annotations, export, images, system
+from flatcell import __version__
+from flatcell.config import Settings, get_settings
+from flatcell.db.session import Database
+from flatcell.errors import FlatcellError
+from flatcell.images import ImageStore
+
+FRONTEND_DIST = Path(__file__).resolve().parents[1] / "frontend" / "dist"
+
+
+def _validation_message(exc: RequestValidationError) -> str:
+    parts = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err.get("loc", ()) if p != "body")
+        parts.append(f"{loc}: {err.get('msg')}" if loc else str(err.get("msg")))
+    return "; ".join(parts) or "invalid request"
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        yield
+        app.state.db.dispose()
+
+    app = FastAPI(title="flatcell", version=__version__, lifespan=lifespan,
+                  description="Dual-arm fabric flattening: annotation and monitoring API.")
+    app.state.settings = settings
+    app.state.db = Database(settings)
+    app.state.store = ImageStore(settings.data_dir)
+
+    @app.exception_handler(FlatcellError)
+    async def _domain_error(_: Request, exc: FlatcellError) -> JSONResponse:
+        return JSONResponse({"detail": exc.message}, status_code=exc.status_code)
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = [{k: e[k] for k in ("loc", "msg", "type") if k in e} for e in exc.errors()]
+        return JSONResponse({"detail": _validation_message(exc), "errors": errors},
+                            status_code=422)
+
+    api = APIRouter(prefix="/api")
+    for module in (system, images, annotation, annotations, export, admin):
+        api.include_router(module.router)
+    app.include_router(api)
+
+    if (FRONTEND_DIST / "index.html").exists():
+        app.mount("/", StaticFiles(directory=FRONTEND_DIST, html=True), name="frontend")
+    else:
+        @app.get("/", response_class=HTMLResponse, include_in_schema=False)
+        def _no_frontend() -> str:
+            return "<p>The frontend is not built: run <code>make build</code>.</p>"
+
+    return app

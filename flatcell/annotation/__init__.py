@@ -1,0 +1,1 @@
+"""Human demonstrations: leasing images, two-point labels, skips, undo, progress, review."""

@@ -1,0 +1,263 @@
+"""The labelling workflow over the database; the API and the CLI both call these."""
+
+from __future__ import annotations
+
+import datetime as dt
+import secrets
+from dataclasses import dataclass
+
+from sqlalchemy import and_, func, or_, select, update
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from flatcell.db.models import (
+    Annotation,
+    AnnotationKind,
+    AnnotationSource,
+    Annotator,
+    Candidate,
+    Image,
+    Review,
+    Side,
+    utcnow,
+)
+from flatcell.errors import Conflict, InvalidInput, NotFound
+
+
+def _live_human_labels(image_id_col):  # type: ignore[no-untyped-def]
+    return (
+        select(func.count(Annotation.id))
+        .where(
+            Annotation.image_id == image_id_col,
+            Annotation.kind == AnnotationKind.label,
+            Annotation.source == AnnotationSource.human,
+            Annotation.undone_at.is_(None),
+        )
+        .scalar_subquery()
+    )
+
+
+def _open_for(annotator: Annotator, labels_per_image: int):  # type: ignore[no-untyped-def]
+    """Images this annotator could still label: short of k human labels, not yet seen by them."""
+    mine = select(Annotation.image_id).where(
+        Annotation.annotator_id == annotator.id, Annotation.undone_at.is_(None)
+    )
+    return and_(Image.id.not_in(mine), _live_human_labels(Image.id) < labels_per_image)
+
+
+def _lease_free_or_mine(annotator: Annotator, now: dt.datetime):  # type: ignore[no-untyped-def]
+    return or_(
+        Image.lease_expires_at.is_(None),
+        Image.lease_expires_at <= now,
+        Image.leased_by == annotator.id,
+    )
+
+
+def next_image(
+    session: Session,
+    annotator: Annotator,
+    *,
+    labels_per_image: int,
+    lease_seconds: int,
+    exclude: tuple[int, ...] = (),
+) -> Image | None:
+    """Lease the next image to this annotator (renewing one they already hold), or None.
+
+    ``exclude`` lets the page prefetch: it asks for the next image while showing one.
+    """
+    now = utcnow()
+    expires = now + dt.timedelta(seconds=lease_seconds)
+    held = session.scalar(
+        select(Image)
+        .where(Image.leased_by == annotator.id, Image.lease_expires_at > now,
+               Image.id.not_in(exclude), _open_for(annotator, labels_per_image))
+        .order_by(Image.lease_started_at, Image.id)
+        .limit(1)
+    )
+    if held is not None:
+        held.lease_expires_at = expires
+        return held
+    for _ in range(8):
+        image_id = session.scalar(
+            select(Image.id)
+            .where(_lease_free_or_mine(annotator, now), Image.id.not_in(exclude),
+                   _open_for(annotator, labels_per_image))
+            .order_by(Image.id)
+            .limit(1)
+        )
+        if image_id is None:
+            return None
+        # Conditional update: on PostgreSQL two annotators may pick the same row; one wins.
+        claimed = session.execute(
+            update(Image)
+            .where(Image.id == image_id, _lease_free_or_mine(annotator, now))
+            .values(lease_token=secrets.token_hex(16), leased_by=annotator.id,
+                    lease_started_at=now, lease_expires_at=expires)
+            .execution_options(synchronize_session=False)
+        )
+        if claimed.rowcount == 1:
+            image = session.get(Image, image_id, populate_existing=True)
+            assert image is not None
+            return image
+    return None
+
+
+def _leased_image(session: Session, annotator: Annotator, lease_token: str) -> Image:
+    image = session.scalar(select(Image).where(Image.lease_token == lease_token))
+    if image is None:
+        raise Conflict("this lease is no longer valid (already used, undone or replaced); "
+                       "fetch the next image")
+    if image.leased_by != annotator.id:
+        raise Conflict(f"image {image.id} is leased to another annotator; fetch the next image")
+    if image.lease_expires_at is None or image.lease_expires_at <= utcnow():
+        raise Conflict(f"your lease on image {image.id} expired at "
+                       f"{image.lease_expires_at:%H:%M:%S} UTC; fetch the next image")
+    return image
+
+
+def _release(image: Image) -> None:
+    image.lease_token = None
+    image.leased_by = None
+    image.lease_started_at = None
+    image.lease_expires_at = None
+
+
+def _lead_time(image: Image, reported: float | None) -> float | None:
+    if reported is not None:
+        return reported
+    if image.lease_started_at is None:
+        return None
+    return (utcnow() - image.lease_started_at).total_seconds()
+
+
+def _record(session: Session, annotation: Annotation, image: Image) -> Annotation:
+    session.add(annotation)
+    _release(image)
+    try:
+        with session.begin_nested():
+            session.flush()
+    except IntegrityError:
+        raise Conflict(f"you have already annotated image {image.id}; undo it first") from None
+    return annotation
+
+
+def submit_label(
+    session: Session,
+    annotator: Annotator,
+    *,
+    lease_token: str,
+    left_candidate_id: int,
+    right_candidate_id: int,
+    lead_time_s: float | None = None,
+) -> Annotation:
+    """Record a two-point label; both points must be this image's candidates, one per side."""
+    image = _leased_image(session, annotator, lease_token)
+    rows = {
+        c.id: c
+        for c in session.scalars(
+            select(Candidate).where(Candidate.id.in_([left_candidate_id, right_candidate_id]))
+        )
+    }
+    for want, cid in ((Side.left, left_candidate_id), (Side.right, right_candidate_id)):
+        cand = rows.get(cid)
+        if cand is None or cand.image_id != image.id:
+            raise InvalidInput(f"candidate {cid} is not a candidate of image {image.id}")
+        if cand.side != want:
+            raise InvalidInput(
+                f"the {want.value} point must be a {want.value} candidate; "
+                f"candidate {cid} is on the {cand.side.value} side"
+            )
+    return _record(session, Annotation(
+        image_id=image.id, annotator_id=annotator.id, kind=AnnotationKind.label,
+        source=AnnotationSource.human, left_candidate_id=left_candidate_id,
+        right_candidate_id=right_candidate_id, lead_time_s=_lead_time(image, lead_time_s),
+    ), image)
+
+
+def skip(
+    session: Session,
+    annotator: Annotator,
+    *,
+    lease_token: str,
+    reason: str,
+    lead_time_s: float | None = None,
+) -> Annotation:
+    reason = reason.strip()
+    if not reason:
+        raise InvalidInput("a skip needs a reason (for example 'folded over' or 'blurred')")
+    image = _leased_image(session, annotator, lease_token)
+    return _record(session, Annotation(
+        image_id=image.id, annotator_id=annotator.id, kind=AnnotationKind.skip,
+        source=AnnotationSource.human, skip_reason=reason[:500],
+        lead_time_s=_lead_time(image, lead_time_s),
+    ), image)
+
+
+def undo_last(
+    session: Session, annotator: Annotator, *, lease_seconds: int
+) -> tuple[Annotation, Image | None]:
+    """Mark the annotator's last live annotation undone and lease its image back to them.
+
+    Returns the undone annotation and the re-leased image (None if someone else holds it).
+    """
+    last = session.scalar(
+        select(Annotation)
+        .where(Annotation.annotator_id == annotator.id, Annotation.undone_at.is_(None),
+               Annotation.source == AnnotationSource.human)
+        .order_by(Annotation.id.desc())
+        .limit(1)
+    )
+    if last is None:
+        raise Conflict("nothing to undo: you have no live annotation")
+    now = utcnow()
+    last.undone_at = now
+    image = session.get(Image, last.image_id)
+    assert image is not None
+    if image.lease_expires_at is not None and image.lease_expires_at > now \
+            and image.leased_by != annotator.id:
+        return last, None
+    image.lease_token = secrets.token_hex(16)
+    image.leased_by = annotator.id
+    image.lease_started_at = now
+    image.lease_expires_at = now + dt.timedelta(seconds=lease_seconds)
+    session.flush()
+    return last, image
+
+
+@dataclass(frozen=True)
+class Progress:
+    labelled: int
+    skipped: int
+    remaining: int
+    total_images: int
+
+
+def progress(session: Session, annotator: Annotator, *, labels_per_image: int) -> Progress:
+    counts = dict(
+        session.execute(
+            select(Annotation.kind, func.count())
+            .where(Annotation.annotator_id == annotator.id, Annotation.undone_at.is_(None))
+            .group_by(Annotation.kind)
+        ).all()
+    )
+    remaining = session.scalar(
+        select(func.count(Image.id)).where(_open_for(annotator, labels_per_image))
+    )
+    total = session.scalar(select(func.count(Image.id)))
+    return Progress(labelled=counts.get(AnnotationKind.label, 0),
+                    skipped=counts.get(AnnotationKind.skip, 0),
+                    remaining=int(remaining or 0), total_images=int(total or 0))
+
+
+def review(
+    session: Session, reviewer: Annotator, annotation_id: int, verdict: Review, note: str | None
+) -> Annotation:
+    annotation = session.get(Annotation, annotation_id)
+    if annotation is None:
+        raise NotFound(f"annotation {annotation_id} does not exist")
+    if annotation.kind != AnnotationKind.label:
+        raise InvalidInput(f"annotation {annotation_id} is a skip; only labels are reviewed")
+    annotation.review = verdict
+    annotation.review_note = note
+    annotation.reviewed_by = reviewer.id
+    return annotation

@@ -1,0 +1,61 @@
+"""API keys: `fc_<prefix>_<secret>`, stored as SHA-256 (keys are random, so a slow hash adds nothing)."""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import secrets
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from flatcell.db.models import Annotator, ApiKey, Role, utcnow
+from flatcell.errors import Conflict, InvalidInput, NotFound
+
+
+def hash_key(key: str) -> str:
+    return hashlib.sha256(key.encode()).hexdigest()
+
+
+def create_key(session: Session, name: str, role: Role | str) -> tuple[Annotator, str]:
+    """Create the annotator if new (its role must then match) and a fresh key for it."""
+    try:
+        role = Role(role)
+    except ValueError:
+        raise InvalidInput(f"unknown role {role!r}; use one of {[r.value for r in Role]}") from None
+    name = name.strip()
+    if not name or len(name) > 64:
+        raise InvalidInput("a name of 1 to 64 characters is required")
+    annotator = session.scalar(select(Annotator).where(Annotator.name == name))
+    if annotator is None:
+        annotator = Annotator(name=name, role=role)
+        session.add(annotator)
+    elif annotator.role != role:
+        raise Conflict(f"{name!r} already exists with role {annotator.role.value}")
+    prefix = secrets.token_hex(4)
+    key = f"fc_{prefix}_{secrets.token_urlsafe(24)}"
+    session.add(ApiKey(annotator=annotator, prefix=prefix, key_hash=hash_key(key)))
+    session.flush()
+    return annotator, key
+
+
+def resolve_key(session: Session, key: str) -> Annotator | None:
+    """The annotator a live key belongs to, or None for a malformed, unknown or revoked key."""
+    parts = key.split("_", 2)
+    if len(parts) != 3 or parts[0] != "fc":
+        return None
+    row = session.scalar(select(ApiKey).where(ApiKey.prefix == parts[1]))
+    if row is None or row.revoked_at is not None:
+        return None
+    if not hmac.compare_digest(row.key_hash, hash_key(key)):
+        return None
+    return row.annotator
+
+
+def revoke_key(session: Session, prefix: str) -> ApiKey:
+    row = session.scalar(select(ApiKey).where(ApiKey.prefix == prefix))
+    if row is None:
+        raise NotFound(f"no key with prefix {prefix!r}")
+    if row.revoked_at is None:
+        row.revoked_at = utcnow()
+    return row

@@ -1,0 +1,60 @@
+"""One settings object for every process (API, worker, CLI), read from FLATCELL_* and .env."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="FLATCELL_", env_file=".env", extra="ignore")
+
+    data_dir: Path = Path("data")
+    # Empty means "SQLite file under data_dir"; any SQLAlchemy URL (PostgreSQL included) works.
+    database_url: str = ""
+    sqlite_busy_timeout_ms: int = Field(5000, ge=0)
+
+    api_host: str = "127.0.0.1"
+    api_port: int = Field(8000, ge=1, le=65535)
+    viser_port: int = Field(8080, ge=1, le=65535)
+
+    # Vision (paper §3.2.1): working resolution, candidate grid, centre band.
+    image_size: int = Field(256, ge=32, le=2048)
+    candidate_spacing_px: int = Field(12, ge=2, le=128)
+    center_band_px: int = Field(12, ge=0, le=256)
+    grasp_radius_px: int = Field(3, ge=0, le=32)
+    # Area of the fully flat fabric in working-resolution pixels (A_full of the reward).
+    full_area_px: int = Field(16384, ge=1)
+    min_fabric_fraction: float = Field(0.01, gt=0, lt=1)
+    min_fabric_contrast: float = Field(40.0, ge=0, le=255)
+
+    # Uploads.
+    max_upload_bytes: int = Field(20 * 1024 * 1024, ge=1024)
+    max_image_pixels: int = Field(40_000_000, ge=1024)
+    min_image_side: int = Field(32, ge=8)
+
+    # Annotation.
+    labels_per_image: int = Field(1, ge=1, le=20)
+    lease_seconds: int = Field(300, ge=1)
+
+    @model_validator(mode="after")
+    def _default_database(self) -> "Settings":
+        if not self.database_url:
+            self.database_url = f"sqlite:///{(self.data_dir / 'flatcell.db').as_posix()}"
+        return self
+
+    @property
+    def image_dir(self) -> Path:
+        return self.data_dir / "images"
+
+    @property
+    def original_dir(self) -> Path:
+        return self.data_dir / "originals"
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()

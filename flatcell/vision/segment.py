@@ -1,0 +1,75 @@
+"""White fabric on a black table → mask, I_seg, coverage (paper §3.3.1's pipeline)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+class NoFabricError(ValueError):
+    """The image holds no fabric region this pipeline can trust."""
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    mask: np.ndarray  # uint8 {0,1}, H×W: the largest connected bright component
+    seg: np.ndarray  # the input image with the background set to 0 (I_seg)
+    area_px: int
+    centroid: tuple[float, float]  # (x, y) in pixels
+    threshold: float
+
+    def coverage(self, full_area_px: float) -> float:
+        """Mask area over the area of the fully flat fabric (the paper's A / A_full)."""
+        return self.area_px / float(full_area_px)
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    if image.ndim == 2:
+        return image
+    if image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_RGBA2GRAY)
+    return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+
+
+def segment(
+    image: np.ndarray,
+    *,
+    kernel_px: int = 5,
+    min_fraction: float = 0.01,
+    min_contrast: float = 40.0,
+) -> Segmentation:
+    """Otsu threshold, morphological open then close, keep the largest connected component.
+
+    Raises NoFabricError when nothing bright enough stands out from the background: an
+    all-black frame, noise alone, or a region smaller than ``min_fraction`` of the image.
+    """
+    if image.dtype != np.uint8:
+        raise ValueError(f"expected a uint8 image, got {image.dtype}")
+    gray = to_gray(image)
+    threshold, binary = cv2.threshold(gray, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (kernel_px, kernel_px))
+    binary = cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel)
+    binary = cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel)
+    count, labels, stats, centroids = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    if count < 2:
+        raise NoFabricError("no fabric found: nothing stands out from the black background")
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    area = int(stats[largest, cv2.CC_STAT_AREA])
+    mask = (labels == largest).astype(np.uint8)
+    if area < min_fraction * gray.size:
+        raise NoFabricError(
+            f"no fabric found: the largest bright region covers {area} px, "
+            f"under {min_fraction:.1%} of the image"
+        )
+    contrast = float(gray[mask == 1].mean() - gray[mask == 0].mean()) if area < gray.size else 0.0
+    if contrast < min_contrast:
+        raise NoFabricError(
+            f"no fabric found: the region is only {contrast:.0f} grey levels brighter than "
+            f"the background (need {min_contrast:.0f}); is the background black?"
+        )
+    seg = image * (mask[..., None] if image.ndim == 3 else mask)
+    cx, cy = centroids[largest]
+    return Segmentation(mask=mask, seg=seg, area_px=area, centroid=(float(cx), float(cy)),
+                        threshold=float(threshold))

@@ -1,0 +1,87 @@
+"""Ingest: one row per distinct upload, candidates stored, nothing written on refusal."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sqlalchemy import func, select
+
+from flatcell.config import Settings
+from flatcell.db.models import Candidate, Image, Side
+from flatcell.db.session import Database
+from flatcell.errors import InvalidInput
+from flatcell.images import ImageStore, read_png
+from flatcell.ingest import ingest
+from tests.helpers import encode, fabric_png
+
+
+def count(db: Database, model: type) -> int:
+    with db.session() as s:
+        return s.scalar(select(func.count()).select_from(model)) or 0
+
+
+def test_ingest_stores_image_mask_stats_and_candidates(
+    db: Database, store: ImageStore, settings: Settings
+) -> None:
+    data = fabric_png(1)
+    with db.session(write=True) as s:
+        image, created = ingest(s, store, data, settings, source="upload", name="a.png")
+        assert created
+        image_id, sha = image.id, image.sha256
+        sides = [c.side for c in image.candidates]
+    assert sides.count(Side.left) > 10 and sides.count(Side.right) > 10
+    assert np.array_equal(read_png(store.image_path(sha)), read_png_bytes(data))
+    with db.session() as s:
+        row = s.get(Image, image_id)
+        assert row is not None
+        assert row.coverage == pytest.approx(row.mask_area_px / settings.full_area_px)
+        for c in row.candidates:  # left of the band, right of it
+            if c.side == Side.left:
+                assert c.x < row.centroid_x
+            else:
+                assert c.x > row.centroid_x
+
+
+def read_png_bytes(data: bytes) -> np.ndarray:
+    import cv2
+
+    return cv2.cvtColor(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR),
+                        cv2.COLOR_BGR2RGB)
+
+
+def test_same_bytes_same_image(db: Database, store: ImageStore, settings: Settings) -> None:
+    data = fabric_png(2)
+    with db.session(write=True) as s:
+        first, _ = ingest(s, store, data, settings, source="upload")
+    with db.session(write=True) as s:
+        again, created = ingest(s, store, data, settings, source="import")
+    assert not created and again.id == first.id
+    assert count(db, Image) == 1
+
+
+def test_large_images_are_resized_to_working_resolution(
+    db: Database, store: ImageStore, settings: Settings
+) -> None:
+    import cv2
+
+    from flatcell.synth import synth_fabric
+
+    big = cv2.resize(synth_fabric(5).image, (1024, 1024), interpolation=cv2.INTER_NEAREST)
+    with db.session(write=True) as s:
+        image, _ = ingest(s, store, encode(big, ".jpg"), settings, source="upload")
+        assert (image.width, image.height) == (256, 256)
+
+
+def test_no_fabric_writes_nothing(db: Database, store: ImageStore, settings: Settings) -> None:
+    black = encode(np.zeros((256, 256, 3), np.uint8), ".png")
+    with pytest.raises(InvalidInput, match="no fabric found"):
+        with db.session(write=True) as s:
+            ingest(s, store, black, settings, source="upload", name="black.png")
+    assert count(db, Image) == 0 and count(db, Candidate) == 0
+    assert not store.images.exists() or not any(store.images.rglob("*.png"))
+
+
+def test_unknown_fabric_type(db: Database, store: ImageStore, settings: Settings) -> None:
+    with pytest.raises(InvalidInput, match="unknown fabric type 'V'"):
+        with db.session(write=True) as s:
+            ingest(s, store, fabric_png(3), settings, source="upload", fabric_code="V")

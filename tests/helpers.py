@@ -1,0 +1,58 @@
+"""Test helpers shared across packages: a real uvicorn server on loopback, image bytes."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import cv2
+import httpx
+import numpy as np
+import uvicorn
+
+from flatcell.config import Settings
+from flatcell.images import encode_png
+from flatcell.synth import synth_fabric
+
+
+@contextmanager
+def running_server(settings: Settings) -> Iterator[str]:
+    """The real app served by uvicorn in a thread on 127.0.0.1; yields its base URL."""
+    from backend.main import create_app
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind(("127.0.0.1", 0))
+    port = sock.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(create_app(settings), log_level="warning",
+                                           lifespan="on"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 10
+    while not server.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            raise RuntimeError("the test server did not start")
+        time.sleep(0.01)
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(timeout=10)
+        sock.close()
+
+
+def fabric_png(seed: int, size: int = 256, full_area_px: int = 16384) -> bytes:
+    return encode_png(synth_fabric(seed, size=size, full_area_px=full_area_px).image)
+
+
+def encode(rgb: np.ndarray, ext: str) -> bytes:
+    ok, buf = cv2.imencode(ext, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    assert ok
+    return buf.tobytes()
+
+
+def client(base: str, key: str | None = None) -> httpx.Client:
+    return httpx.Client(base_url=base, headers={"X-API-Key": key} if key else {}, timeout=30)
