@@ -11,9 +11,12 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
+from backend.api.caches import KEY_TTL_S, LRU
+from backend.api.schemas import CandidatePublic
 from backend.api.routes import admin, annotation, annotations, export, images, system
 from flatcell import __version__
 from flatcell.config import Settings, get_settings
+from flatcell.db.models import Annotator
 from flatcell.db.session import Database
 from flatcell.errors import FlatcellError
 from flatcell.images import ImageStore
@@ -42,6 +45,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.db = Database(settings)
     app.state.store = ImageStore(settings.data_dir)
+    app.state.key_cache = LRU[str, Annotator | None](maxsize=1024, ttl_s=KEY_TTL_S)
+    app.state.candidate_cache = LRU[int, list[CandidatePublic]](maxsize=4096)
 
     @app.exception_handler(FlatcellError)
     async def _domain_error(_: Request, exc: FlatcellError) -> JSONResponse:

@@ -10,6 +10,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import track
 
 from flatcell.config import get_settings
@@ -19,11 +20,11 @@ db_app = typer.Typer(help="Database migrations.", no_args_is_help=True)
 keys_app = typer.Typer(help="API keys and annotators.", no_args_is_help=True)
 app.add_typer(db_app, name="db")
 app.add_typer(keys_app, name="keys")
-err = Console(stderr=True)
+err = Console(stderr=True, soft_wrap=True)
 
 
 def _fail(message: str) -> None:
-    err.print(f"[red]error:[/red] {message}")
+    err.print(f"[red]error:[/red] {escape(message)}")
     raise typer.Exit(2)
 
 
@@ -78,7 +79,7 @@ def _ingest_many(items: list[tuple[str, bytes]], source: str, fabric: str | None
                 _, created = ingest(session, store, data, settings, source=source, name=name,
                                     fabric_code=fabric)
         except FlatcellError as exc:
-            err.print(f"[yellow]skipped[/yellow] {exc.message}")
+            err.print(f"[yellow]skipped[/yellow] {escape(exc.message)}")
             continue
         added += created
         seen += not created
@@ -226,13 +227,14 @@ def bootstrap(
 def bench(
     name: str,
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+    quick: Annotated[bool, typer.Option(help="a small run, for smoke tests")] = False,
 ) -> None:
-    """Run benchmark NAME (annotate) and print its figures."""
+    """Run benchmark NAME and print its figures."""
     from bench import registry
 
     if name not in registry.BENCHES:
         _fail(f"unknown benchmark {name!r}; choose from {sorted(registry.BENCHES)}")
-    figures = registry.BENCHES[name]()
+    figures = registry.BENCHES[name](quick)
     if as_json:
         sys.stdout.write(json.dumps(figures) + "\n")
     else:

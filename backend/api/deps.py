@@ -8,7 +8,9 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request, status
 from sqlalchemy.orm import Session
 
-from flatcell.auth import resolve_key
+from backend.api.caches import LRU
+from backend.api.schemas import CandidatePublic
+from flatcell.auth import hash_key, resolve_key
 from flatcell.config import Settings
 from flatcell.db.models import Annotator, Role
 from flatcell.db.session import Database
@@ -32,15 +34,20 @@ def get_read_session(request: Request) -> Iterator[Session]:
         yield session
 
 
-def get_write_session(request: Request) -> Iterator[Session]:
-    with _db(request).session(write=True) as session:
-        yield session
+
+
+def get_candidate_cache(request: Request) -> LRU[int, list[CandidatePublic]]:
+    return request.app.state.candidate_cache
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
+CandidateCache = Annotated[LRU[int, list[CandidatePublic]], Depends(get_candidate_cache)]
 StoreDep = Annotated[ImageStore, Depends(get_store)]
 ReadSession = Annotated[Session, Depends(get_read_session)]
-WriteSession = Annotated[Session, Depends(get_write_session)]
+# Writers open `db.session(write=True)` inside the endpoint, not as a dependency: on SQLite a
+# write session holds the process's write lock, and holding it across FastAPI's thread hops
+# (dependency entry, endpoint, dependency exit) made writers queue behind each other's hops.
+DatabaseDep = Annotated[Database, Depends(_db)]
 
 
 def _key_from(request: Request) -> str | None:
@@ -54,6 +61,14 @@ def _key_from(request: Request) -> str | None:
     return None
 
 
+def _resolve(request: Request, key: str) -> Annotator | None:
+    def load() -> Annotator | None:
+        with _db(request).session() as session:
+            return resolve_key(session, key)
+
+    return request.app.state.key_cache.get_or_load(hash_key(key), load)
+
+
 def get_current_user(request: Request) -> Annotator:
     key = _key_from(request)
     if key is None:
@@ -62,8 +77,7 @@ def get_current_user(request: Request) -> Annotator:
             "missing API key: send it as the X-API-Key header or as Authorization: Bearer <key>",
             headers={"WWW-Authenticate": "Bearer"},
         )
-    with _db(request).session() as session:
-        user = resolve_key(session, key)
+    user = _resolve(request, key)
     if user is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "unknown or revoked API key",
                             headers={"WWW-Authenticate": "Bearer"})

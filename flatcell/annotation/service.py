@@ -24,25 +24,12 @@ from flatcell.db.models import (
 from flatcell.errors import Conflict, InvalidInput, NotFound
 
 
-def _live_human_labels(image_id_col):  # type: ignore[no-untyped-def]
-    return (
-        select(func.count(Annotation.id))
-        .where(
-            Annotation.image_id == image_id_col,
-            Annotation.kind == AnnotationKind.label,
-            Annotation.source == AnnotationSource.human,
-            Annotation.undone_at.is_(None),
-        )
-        .scalar_subquery()
-    )
-
-
 def _open_for(annotator: Annotator, labels_per_image: int):  # type: ignore[no-untyped-def]
     """Images this annotator could still label: short of k human labels, not yet seen by them."""
     mine = select(Annotation.image_id).where(
         Annotation.annotator_id == annotator.id, Annotation.undone_at.is_(None)
     )
-    return and_(Image.id.not_in(mine), _live_human_labels(Image.id) < labels_per_image)
+    return and_(Image.human_labels < labels_per_image, Image.id.not_in(mine))
 
 
 def _lease_free_or_mine(annotator: Annotator, now: dt.datetime):  # type: ignore[no-untyped-def]
@@ -130,6 +117,12 @@ def _lead_time(image: Image, reported: float | None) -> float | None:
     return (utcnow() - image.lease_started_at).total_seconds()
 
 
+def _count_label(session: Session, image_id: int, delta: int) -> None:
+    session.execute(update(Image).where(Image.id == image_id)
+                    .values(human_labels=Image.human_labels + delta)
+                    .execution_options(synchronize_session=False))
+
+
 def _record(session: Session, annotation: Annotation, image: Image) -> Annotation:
     session.add(annotation)
     _release(image)
@@ -138,6 +131,8 @@ def _record(session: Session, annotation: Annotation, image: Image) -> Annotatio
             session.flush()
     except IntegrityError:
         raise Conflict(f"you have already annotated image {image.id}; undo it first") from None
+    if annotation.kind == AnnotationKind.label and annotation.source == AnnotationSource.human:
+        _count_label(session, image.id, +1)
     return annotation
 
 
@@ -211,7 +206,9 @@ def undo_last(
         raise Conflict("nothing to undo: you have no live annotation")
     now = utcnow()
     last.undone_at = now
-    image = session.get(Image, last.image_id)
+    if last.kind == AnnotationKind.label:
+        _count_label(session, last.image_id, -1)
+    image = session.get(Image, last.image_id, populate_existing=True)
     assert image is not None
     if image.lease_expires_at is not None and image.lease_expires_at > now \
             and image.leased_by != annotator.id:

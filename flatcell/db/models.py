@@ -123,6 +123,9 @@ class Image(Base):
     centroid_x: Mapped[float] = mapped_column(Float)
     centroid_y: Mapped[float] = mapped_column(Float)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
+    # Live human labels, kept in step by the annotation service in the same transaction, so
+    # that finding open images is an index range scan rather than a count per image.
+    human_labels: Mapped[int] = mapped_column(Integer, default=0, server_default="0", index=True)
     # The current lease: one annotator at a time may hold an image.
     lease_token: Mapped[str | None] = mapped_column(String(32), index=True)
     leased_by: Mapped[int | None] = mapped_column(ForeignKey("annotators.id"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -52,11 +53,24 @@ class Database:
         self._write = sessionmaker(
             self.engine.execution_options(flatcell_write=True), expire_on_commit=False
         )
+        # SQLite has one writer at a time. Queue this process's writers on a lock rather
+        # than in SQLite's busy handler, whose sleeps back off to 100 ms; other processes
+        # still wait through busy_timeout.
+        self._write_lock = threading.Lock() if self.engine.dialect.name == "sqlite" else None
 
     @contextmanager
     def session(self, *, write: bool = False) -> Iterator[Session]:
         """A session that commits on success and rolls back on any error."""
-        factory = self._write if write else self._read
+        if write and self._write_lock is not None:
+            with self._write_lock, self._session(self._write) as session:
+                yield session
+        else:
+            with self._session(self._write if write else self._read) as session:
+                yield session
+
+    @staticmethod
+    @contextmanager
+    def _session(factory: sessionmaker[Session]) -> Iterator[Session]:
         with factory() as session:
             try:
                 yield session

@@ -61,6 +61,7 @@ def upgrade() -> None:
     sa.Column('centroid_x', sa.Float(), nullable=False),
     sa.Column('centroid_y', sa.Float(), nullable=False),
     sa.Column('created_at', sa.DateTime(), nullable=False),
+    sa.Column('human_labels', sa.Integer(), server_default='0', nullable=False),
     sa.Column('lease_token', sa.String(length=32), nullable=True),
     sa.Column('leased_by', sa.Integer(), nullable=True),
     sa.Column('lease_started_at', sa.DateTime(), nullable=True),
@@ -72,6 +73,7 @@ def upgrade() -> None:
     )
     with op.batch_alter_table('images', schema=None) as batch_op:
         batch_op.create_index(batch_op.f('ix_images_lease_token'), ['lease_token'], unique=False)
+        batch_op.create_index(batch_op.f('ix_images_human_labels'), ['human_labels'], unique=False)
 
     op.create_table('candidates',
     sa.Column('id', sa.Integer(), nullable=False),
@@ -144,6 +146,7 @@ def downgrade() -> None:
     op.drop_table('candidates')
     with op.batch_alter_table('images', schema=None) as batch_op:
         batch_op.drop_index(batch_op.f('ix_images_lease_token'))
+        batch_op.drop_index(batch_op.f('ix_images_human_labels'))
 
     op.drop_table('images')
     op.drop_table('api_keys')

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from sqlalchemy import select
 
-from backend.api.deps import Admin, ReadSession, WriteSession
+from backend.api.deps import Admin, DatabaseDep, ReadSession
 from backend.api.schemas import AnnotatorPublic, KeyCreate, KeyCreated, ListOf
 from flatcell.auth import create_key, revoke_key
 from flatcell.db.models import Annotator
@@ -14,16 +14,20 @@ router = APIRouter(prefix="/admin", tags=["admin"])
 
 
 @router.post("/keys", status_code=201, response_model=KeyCreated)
-def new_key(session: WriteSession, _: Admin, body: KeyCreate) -> KeyCreated:
+def new_key(db: DatabaseDep, _: Admin, body: KeyCreate) -> KeyCreated:
     """Create an annotator (if new) and a key for it. The key is shown only in this response."""
-    annotator, key = create_key(session, body.name, body.role)
-    return KeyCreated(annotator=AnnotatorPublic.model_validate(annotator), key=key,
-                      prefix=key.split("_")[1])
+    with db.session(write=True) as session:
+        annotator, key = create_key(session, body.name, body.role)
+        return KeyCreated(annotator=AnnotatorPublic.model_validate(annotator), key=key,
+                          prefix=key.split("_")[1])
 
 
 @router.post("/keys/{prefix}/revoke", status_code=204)
-def revoke(session: WriteSession, _: Admin, prefix: str) -> None:
-    revoke_key(session, prefix)
+def revoke(request: Request, db: DatabaseDep, _: Admin, prefix: str) -> None:
+    """Revoke a key: at once in this process, within a few seconds in other API processes."""
+    with db.session(write=True) as session:
+        revoke_key(session, prefix)
+    request.app.state.key_cache.clear()
 
 
 @router.get("/annotators", response_model=ListOf[AnnotatorPublic])

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Query
 from sqlalchemy import func, select
 from sqlalchemy.orm import selectinload
 
-from backend.api.deps import Labeller, ReadSession, Supervisor, WriteSession
+from backend.api.deps import DatabaseDep, Labeller, ReadSession, Supervisor
 from backend.api.schemas import AnnotationPublic, ListOf, ReviewRequest
 from flatcell.annotation import service
 from flatcell.db.models import Annotation, AnnotationKind, AnnotationSource, Review, Role
@@ -51,7 +51,9 @@ def list_annotations(
 
 @router.post("/{annotation_id}/review", response_model=AnnotationPublic)
 def review_annotation(
-    session: WriteSession, user: Supervisor, annotation_id: int, body: ReviewRequest
-) -> object:
+    db: DatabaseDep, user: Supervisor, annotation_id: int, body: ReviewRequest
+) -> AnnotationPublic:
     """Accept or reject a label; rejected labels stay out of every export."""
-    return service.review(session, user, annotation_id, body.verdict, body.note)
+    with db.session(write=True) as session:
+        return AnnotationPublic.model_validate(
+            service.review(session, user, annotation_id, body.verdict, body.note))

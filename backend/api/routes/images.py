@@ -5,11 +5,20 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, File, Form, Query, UploadFile
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
 
-from backend.api.deps import Labeller, ReadSession, SettingsDep, StoreDep, Uploader, WriteSession
-from backend.api.schemas import ImagePublic, ImageWithCandidates, ListOf, UploadedImage
+from backend.api.deps import (
+    CandidateCache,
+    DatabaseDep,
+    Labeller,
+    ReadSession,
+    SettingsDep,
+    StoreDep,
+    Uploader,
+)
+from backend.api.schemas import CandidatePublic, ImagePublic, ImageWithCandidates, ListOf, UploadedImage
 from flatcell.db.models import Image
 from flatcell.errors import InvalidInput, NotFound, TooLarge
 from flatcell.ingest import ingest
@@ -18,14 +27,21 @@ router = APIRouter(prefix="/images", tags=["images"])
 
 
 def image_public(image: Image, cls: type[ImagePublic] = ImagePublic, **extra: object) -> ImagePublic:
-    fields = {name: getattr(image, name) for name in cls.model_fields if hasattr(image, name)}
-    return cls.model_validate({**fields, "png_url": f"/api/images/{image.id}/png", **extra},
-                              from_attributes=True)
+    fields = {name: getattr(image, name) for name in ImagePublic.model_fields
+              if name != "png_url"}
+    return cls.model_validate({**fields, "png_url": f"/api/images/{image.id}/png", **extra})
+
+
+def with_candidates(image: Image, cache: CandidateCache) -> ImageWithCandidates:
+    """The image and its candidates; candidates never change, so they are cached."""
+    cands = cache.get_or_load(
+        image.id, lambda: [CandidatePublic.model_validate(c) for c in image.candidates])
+    return image_public(image, ImageWithCandidates, candidates=cands)  # type: ignore[return-value]
 
 
 @router.post("", status_code=201, response_model=ListOf[UploadedImage])
 async def upload_images(
-    session: WriteSession,
+    db: DatabaseDep,
     store: StoreDep,
     settings: SettingsDep,
     _: Uploader,
@@ -35,15 +51,24 @@ async def upload_images(
     """Add images to the labelling queue. All files are taken, or none: an error names the file."""
     if not files:
         raise InvalidInput("no files: send one or more images in the 'files' field")
-    out = []
+    blobs = []
     for upload in files:
         name = upload.filename or "upload"
         data = await upload.read(settings.max_upload_bytes + 1)
         if len(data) > settings.max_upload_bytes:
             raise TooLarge(f"{name}: over the {settings.max_upload_bytes}-byte upload limit")
-        image, created = ingest(session, store, data, settings, source="upload", name=name,
-                                fabric_code=fabric)
-        out.append(image_public(image, UploadedImage, created=created))
+        blobs.append((name, data))
+
+    def ingest_all() -> list[UploadedImage]:
+        with db.session(write=True) as session:
+            out = []
+            for name, data in blobs:
+                image, created = ingest(session, store, data, settings, source="upload",
+                                        name=name, fabric_code=fabric)
+                out.append(image_public(image, UploadedImage, created=created))
+            return out  # type: ignore[return-value]
+
+    out = await run_in_threadpool(ingest_all)  # decoding and segmenting are CPU work
     return ListOf(data=out, count=len(out))
 
 
@@ -67,8 +92,9 @@ def _get(session: ReadSession, image_id: int) -> Image:
 
 
 @router.get("/{image_id}", response_model=ImageWithCandidates)
-def get_image(session: ReadSession, _: Labeller, image_id: int) -> ImagePublic:
-    return image_public(_get(session, image_id), ImageWithCandidates)
+def get_image(session: ReadSession, cache: CandidateCache, _: Labeller,
+              image_id: int) -> ImagePublic:
+    return with_candidates(_get(session, image_id), cache)
 
 
 @router.get("/{image_id}/png", response_class=FileResponse)

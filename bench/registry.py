@@ -1,0 +1,17 @@
+"""Benchmarks behind `flatcell bench NAME --json`: each returns one dict of figures."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+
+def _annotate(quick: bool) -> dict[str, Any]:
+    from bench.annotate import run
+
+    return run(quick=quick)
+
+
+BENCHES: dict[str, Callable[[bool], dict[str, Any]]] = {
+    "annotate": _annotate,
+}

@@ -1,0 +1,56 @@
+"""Start the real API as its own process on a free loopback port, for benchmarks."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import httpx
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextmanager
+def api_process(data_dir: Path, **env: str) -> Iterator[str]:
+    """`flatcell serve` in a subprocess with FLATCELL_DATA_DIR=data_dir; yields its base URL."""
+    port = free_port()
+    full_env = {**os.environ, "FLATCELL_DATA_DIR": str(data_dir), "FLATCELL_API_HOST": "127.0.0.1",
+                "FLATCELL_API_PORT": str(port), **env}
+    full_env.pop("FLATCELL_DATABASE_URL", None)
+    log = open(data_dir / "api.log", "w")  # noqa: SIM115 - closed below
+    proc = subprocess.Popen([sys.executable, "-m", "flatcell.cli", "serve"], env=full_env,
+                            stdout=subprocess.DEVNULL, stderr=open(os.environ.get("FLATCELL_BENCH_SERVER_LOG", os.devnull), "w") if False else subprocess.PIPE)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                if httpx.get(f"{base}/api/health", timeout=1).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the API did not start: {last_lines(data_dir / 'api.log')}")
+            time.sleep(0.1)
+        yield base
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        log.close()
+
+
+def last_lines(path: Path, n: int = 40) -> str:
+    return "\n".join(path.read_text(errors="replace").splitlines()[-n:])
