@@ -32,6 +32,9 @@ async def _labeller(base: str, key: str, rounds: int, think_s: float, seed: int,
                     rtts: list[float], acked: list[int]) -> None:
     rng = random.Random(seed)
     async with httpx.AsyncClient(base_url=base, headers={"X-API-Key": key}, timeout=30) as c:
+        (await c.get("/api/auth/me")).raise_for_status()  # warm-up: connection, key cache
+        # People do not start in the same millisecond: spread the first requests.
+        await asyncio.sleep(rng.uniform(0, think_s))
         for _ in range(rounds):
             t0 = time.perf_counter()
             r = await c.post("/api/annotation/next", json={"exclude": []})
