@@ -12,6 +12,20 @@ def _annotate(quick: bool) -> dict[str, Any]:
     return run(quick=quick)
 
 
+def _task(quick: bool) -> dict[str, Any]:
+    from bench.sim_task import run
+
+    return run(quick=quick)
+
+
+def _sim(quick: bool) -> dict[str, Any]:
+    from bench.sim_speed import run
+
+    return run(quick=quick)
+
+
 BENCHES: dict[str, Callable[[bool], dict[str, Any]]] = {
     "annotate": _annotate,
+    "task": _task,
+    "sim": _sim,
 }

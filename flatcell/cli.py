@@ -20,6 +20,8 @@ db_app = typer.Typer(help="Database migrations.", no_args_is_help=True)
 keys_app = typer.Typer(help="API keys and annotators.", no_args_is_help=True)
 app.add_typer(db_app, name="db")
 app.add_typer(keys_app, name="keys")
+sim_app = typer.Typer(help="The simulated cell.", no_args_is_help=True)
+app.add_typer(sim_app, name="sim")
 err = Console(stderr=True, soft_wrap=True)
 
 
@@ -221,6 +223,58 @@ def bootstrap(
         synth_images(synthetic, seed=0)
     if keyfile.exists():
         err.print(f"starter keys (log in with one) in {keyfile}:\n{keyfile.read_text()}")
+
+
+@sim_app.command("demo")
+def sim_demo(
+    seed: int = 0,
+    fabric: Annotated[str, typer.Option(help="fabric type I–IV")] = "I",
+    tier: Annotated[str, typer.Option(help="buckles or corner")] = "buckles",
+    policy: Annotated[str, typer.Option(help="oracle or random")] = "oracle",
+    out: Annotated[Path, typer.Option(help="where the PNGs go")] = Path("data/demo"),
+) -> None:
+    """One seeded operation: before/after PNGs with the points drawn, coverage and reward."""
+    import cv2
+    import numpy as np
+
+    from flatcell.cell import Action, reward
+    from sim.cell import SimCell
+    from sim.oracle import Oracle, perceive
+
+    if policy not in {"oracle", "random"}:
+        _fail(f"unknown policy {policy!r}; use oracle or random")
+    try:
+        cell = SimCell(fabric)
+        obs = cell.reset(seed, fabric, tier)
+    except ValueError as exc:
+        _fail(str(exc))
+    seen = perceive(obs, full_area_px=cell.full_area_px)
+    if policy == "oracle":
+        action = Oracle(cell).choose(obs).action
+    else:
+        rng = np.random.default_rng(seed)
+        c = seen.candidates
+        action = Action(left=tuple(map(float, c.left[rng.integers(len(c.left))])),
+                        right=tuple(map(float, c.right[rng.integers(len(c.right))])))
+    outcome = cell.execute(action)
+    after = cell.observe()
+    cov_after = perceive(after, full_area_px=cell.full_area_px).coverage
+    from flatcell.vision.maps import draw_points
+
+    out.mkdir(parents=True, exist_ok=True)
+    stem = f"seed{seed}-{fabric}-{tier}-{policy}"
+    for name, img in (("before", obs.image), ("after", after.image)):
+        drawn = draw_points(img, [action.left], [action.right], radius_px=4)
+        cv2.imwrite(str(out / f"{stem}-{name}.png"), cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR))
+    cell.close()
+    typer.echo(json.dumps({
+        "seed": seed, "fabric": fabric, "tier": tier, "policy": policy,
+        "left_px": action.left, "right_px": action.right, "stop": outcome.stop_reason,
+        "travel_m": round(outcome.travel_m, 4), "peak_force_n": round(outcome.peak_force_n, 3),
+        "coverage_before": round(seen.coverage, 4), "coverage_after": round(cov_after, 4),
+        "reward": round(reward(seen.coverage, cov_after), 4),
+        "images": [str(out / f"{stem}-before.png"), str(out / f"{stem}-after.png")],
+    }))
 
 
 @app.command()

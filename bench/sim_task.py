@@ -1,0 +1,57 @@
+"""Calibration of the task itself: is the simulated regime the paper's?
+
+Over ≥ 30 seeds per tier: initial coverage (median, range), one-operation success (coverage ≥
+95% after one press-and-pull) of a random candidate pair and of the oracle. The regime is right
+when random is poor (≤ 30%) and the oracle strong (≥ 85%) on the default tier.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from flatcell.cell import SUCCESS_COVERAGE, Action
+from sim.cell import SimCell
+from sim.oracle import Oracle, perceive
+from sim.states import TIERS
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    seeds = 3 if quick else 30
+    cell = SimCell("I")
+    oracle = Oracle(cell)
+    tiers: dict[str, Any] = {}
+    t0 = time.perf_counter()
+    for tier in TIERS:
+        init, rand, orc, tries = [], [], [], []
+        for seed in range(seeds):
+            obs = cell.reset(seed, "I", tier)
+            seen = perceive(obs, full_area_px=cell.full_area_px)
+            init.append(seen.coverage)
+            state = cell.save_state()
+            rng = np.random.default_rng(10_000 + seed)
+            c = seen.candidates
+            action = Action(left=tuple(map(float, c.left[rng.integers(len(c.left))])),
+                            right=tuple(map(float, c.right[rng.integers(len(c.right))])))
+            ok = cell.execute(action).ok
+            rand.append(oracle.coverage(cell.observe()) if ok else seen.coverage)
+            cell.restore_state(state)
+            choice = oracle.choose(cell.observe())
+            orc.append(choice.coverage_after)
+            tries.append(choice.tries)
+        tiers[tier] = {
+            "seeds": seeds,
+            "initial_coverage": {"median": round(float(np.median(init)), 3),
+                                 "min": round(float(np.min(init)), 3),
+                                 "max": round(float(np.max(init)), 3)},
+            "random_one_op_success": round(float(np.mean(np.array(rand) >= SUCCESS_COVERAGE)), 3),
+            "oracle_one_op_success": round(float(np.mean(np.array(orc) >= SUCCESS_COVERAGE)), 3),
+            "oracle_median_tries": float(np.median(tries)),
+            "random_median_coverage_after": round(float(np.median(rand)), 3),
+            "oracle_median_coverage_after": round(float(np.median(orc)), 3),
+        }
+    cell.close()
+    return {"bench": "task", "fabric": "I", "tiers": tiers,
+            "wall_s": round(time.perf_counter() - t0, 1)}
