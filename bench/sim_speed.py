@@ -12,7 +12,7 @@ import numpy as np
 
 from flatcell.cell import Action
 from sim.cell import OperationConfig, SimCell
-from sim.oracle import perceive
+from flatcell.perception import perceive
 from sim.scene import SceneConfig
 
 
@@ -35,7 +35,7 @@ def measure(cell: SimCell, seeds: int) -> dict[str, Any]:
         t = time.perf_counter()
         obs = cell.reset(seed)
         resets.append(time.perf_counter() - t)
-        c = perceive(obs, full_area_px=cell.full_area_px).candidates
+        c = perceive(obs.image, full_area_px=cell.full_area_px).candidates
         rng = np.random.default_rng(seed)
         action = Action(left=tuple(map(float, c.left[rng.integers(len(c.left))])),
                         right=tuple(map(float, c.right[rng.integers(len(c.right))])))

@@ -14,7 +14,8 @@ import numpy as np
 
 from flatcell.cell import SUCCESS_COVERAGE, Action
 from sim.cell import SimCell
-from sim.oracle import Oracle, perceive
+from flatcell.perception import perceive
+from sim.oracle import Oracle
 from sim.states import TIERS
 
 
@@ -25,10 +26,12 @@ def run(quick: bool = False) -> dict[str, Any]:
     tiers: dict[str, Any] = {}
     t0 = time.perf_counter()
     for tier in TIERS:
-        init, rand, orc, tries = [], [], [], []
+        init, rand, orc, tries, label_s = [], [], [], [], []
         for seed in range(seeds):
+            t = time.perf_counter()
             obs = cell.reset(seed, "I", tier)
-            seen = perceive(obs, full_area_px=cell.full_area_px)
+            reset_s = time.perf_counter() - t
+            seen = perceive(obs.image, full_area_px=cell.full_area_px)
             init.append(seen.coverage)
             state = cell.save_state()
             rng = np.random.default_rng(10_000 + seed)
@@ -39,6 +42,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             rand.append(oracle.coverage(cell.observe()) if ok else seen.coverage)
             cell.restore_state(state)
             choice = oracle.choose(cell.observe())
+            label_s.append(reset_s + choice.seconds)  # what one oracle label costs
             orc.append(choice.coverage_after)
             tries.append(choice.tries)
         tiers[tier] = {
@@ -51,6 +55,9 @@ def run(quick: bool = False) -> dict[str, Any]:
             "oracle_median_tries": float(np.median(tries)),
             "random_median_coverage_after": round(float(np.median(rand)), 3),
             "oracle_median_coverage_after": round(float(np.median(orc)), 3),
+            "oracle_label_s": {"mean": round(float(np.mean(label_s)), 2),
+                               "median": round(float(np.median(label_s)), 2)},
+            "oracle_labels_per_30_min": int(1800 / float(np.mean(label_s))),
         }
     cell.close()
     return {"bench": "task", "fabric": "I", "tiers": tiers,

@@ -232,14 +232,16 @@ def sim_demo(
     tier: Annotated[str, typer.Option(help="buckles or corner")] = "buckles",
     policy: Annotated[str, typer.Option(help="oracle or random")] = "oracle",
     out: Annotated[Path, typer.Option(help="where the PNGs go")] = Path("data/demo"),
+    overview: Annotated[bool, typer.Option(help="also render the whole cell in 3D")] = False,
 ) -> None:
     """One seeded operation: before/after PNGs with the points drawn, coverage and reward."""
     import cv2
     import numpy as np
 
     from flatcell.cell import Action, reward
+    from flatcell.perception import perceive
     from sim.cell import SimCell
-    from sim.oracle import Oracle, perceive
+    from sim.oracle import Oracle
 
     if policy not in {"oracle", "random"}:
         _fail(f"unknown policy {policy!r}; use oracle or random")
@@ -248,7 +250,7 @@ def sim_demo(
         obs = cell.reset(seed, fabric, tier)
     except ValueError as exc:
         _fail(str(exc))
-    seen = perceive(obs, full_area_px=cell.full_area_px)
+    seen = perceive(obs.image, full_area_px=cell.full_area_px)
     if policy == "oracle":
         action = Oracle(cell).choose(obs).action
     else:
@@ -256,13 +258,19 @@ def sim_demo(
         c = seen.candidates
         action = Action(left=tuple(map(float, c.left[rng.integers(len(c.left))])),
                         right=tuple(map(float, c.right[rng.integers(len(c.right))])))
-    outcome = cell.execute(action)
-    after = cell.observe()
-    cov_after = perceive(after, full_area_px=cell.full_area_px).coverage
-    from flatcell.vision.maps import draw_points
-
     out.mkdir(parents=True, exist_ok=True)
     stem = f"seed{seed}-{fabric}-{tier}-{policy}"
+    if overview:  # the whole cell, both pads over their points, before the press
+        state = cell.save_state()
+        cell.hover(action)
+        cv2.imwrite(str(out / f"{stem}-cell.png"),
+                    cv2.cvtColor(cell.render("overview", (480, 640)), cv2.COLOR_RGB2BGR))
+        cell.restore_state(state)
+    outcome = cell.execute(action)
+    after = cell.observe()
+    cov_after = perceive(after.image, full_area_px=cell.full_area_px).coverage
+    from flatcell.vision.maps import draw_points
+
     for name, img in (("before", obs.image), ("after", after.image)):
         drawn = draw_points(img, [action.left], [action.right], radius_px=4)
         cv2.imwrite(str(out / f"{stem}-{name}.png"), cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR))

@@ -55,7 +55,7 @@ def _link_geom(i: int, *, attrs: str) -> str:
             f'size="{0.05 - 0.006 * i:.3f}" rgba="0.85 0.85 0.88 1" mass="{MASSES[i]}" {attrs}/>')
 
 
-BASE_GEOM = '<geom type="cylinder" size="0.09 0.05" pos="0 0 0.05" rgba="0.3 0.3 0.32 1" mass="5" {attrs}/>'
+BASE_GEOM = '<geom type="cylinder" size="0.08 0.1" pos="0 0 0.1" rgba="0.3 0.3 0.32 1" mass="5" {attrs}/>'
 
 
 def arm_body(side: str) -> str:

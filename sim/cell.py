@@ -17,6 +17,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import mujoco
@@ -35,13 +36,13 @@ from sim.scene import (
     SceneConfig,
     build_mjcf,
 )
-from sim.states import TIERS, VERTEX_RADIUS_M, deformed_grid
+from sim.states import STATES_VERSION, TIERS, VERTEX_RADIUS_M, deformed_grid
 
 
 @dataclass(frozen=True)
 class OperationConfig:
     hover_m: float = 0.01  # pads start this far above the cloth under them
-    descend_speed_m_s: float = 0.1
+    descend_speed_m_s: float = 0.25
     descend_max_s: float = 0.8
     floor_m: float = 0.0025  # the pad face never goes lower (the cloth is 4 mm of vertices)
     press_force_n: float = 3.0  # normal force set point of the press
@@ -91,7 +92,8 @@ class Recorder:
 class SimCell(Cell):
     def __init__(self, fabric: str = "I", *, scene: SceneConfig = SceneConfig(),
                  operation: OperationConfig = OperationConfig(), render: bool = True,
-                 on_frame: Callable[[SimCell], None] | None = None) -> None:
+                 on_frame: Callable[[SimCell], None] | None = None,
+                 library: Path | None = None) -> None:
         self.scene_config = scene
         self.op = operation
         self.kin = DualArmKinematics()
@@ -102,6 +104,7 @@ class SimCell(Cell):
         self._renderer: mujoco.Renderer | None = None
         self._unstable: str | None = None
         self.recorder: Recorder | None = None
+        self.library = library  # a folder of settled initial states, filled as seeds are used
         self._load(fabric)
 
     # ---- model -------------------------------------------------------------------------
@@ -213,6 +216,7 @@ class SimCell(Cell):
             self.step(chunk)
             if self.data.time - t0 >= min_s and self.kinetic_xy() < self.op.settle_kinetic_j:
                 break
+        mujoco.mj_forward(self.model, self.data)  # derived positions (and the render) current
         return self.data.time - t0
 
     # ---- arms and pads -----------------------------------------------------------------
@@ -221,11 +225,11 @@ class SimCell(Cell):
         kin = self.kin
         qfull = np.zeros(kin.model.nq)
         qfull[kin.idx_q[side]] = q
-        pin.forwardKinematics(kin.model, kin.data, qfull)
-        first = kin.model.getJointId(f"{side}_joint_1")
-        self._set_mocap(f"{side}_base_vis", kin.data.oMi[kin.model.parents[first]])
+        pin.framesForwardKinematics(kin.model, kin.data, qfull)
+        self._set_mocap(f"{side}_base_vis", kin.data.oMf[kin.frame_ids[f"{side}_base"]])
         for i in range(len(JOINTS)):
-            self._set_mocap(f"{side}_link{i + 1}_vis", kin.data.oMi[first + i])
+            self._set_mocap(f"{side}_link{i + 1}_vis",
+                            kin.data.oMf[kin.frame_ids[f"{side}_link{i + 1}"]])
 
     def _set_mocap(self, body: str, placement) -> None:  # type: ignore[no-untyped-def]
         mid = self.mocap[body]
@@ -262,10 +266,34 @@ class SimCell(Cell):
 
     # ---- Cell --------------------------------------------------------------------------
     def reset(self, seed: int, fabric: str = "I", tier: str = "buckles") -> Observation:
+        """A seeded deformed start. With a state library the settled state is loaded, not
+        regenerated: the seed still decides which state, and the two are bit-identical."""
         if tier not in TIERS:
             raise ValueError(f"unknown tier {tier!r}; choose from {TIERS}")
         if fabric != self.fabric.code:
             self._load(fabric)
+        cached = self._library_path(seed, tier)
+        if cached is not None and cached.exists():
+            self.restore_state(np.load(cached)["state"])
+            self.q = {side: q.copy() for side, q in self.q_home.items()}  # as saved: at home
+            return self.observe()
+        self._generate(seed, tier)
+        if cached is not None:
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            tmp = cached.with_suffix(".tmp.npz")
+            np.savez(tmp, state=self.save_state())
+            tmp.replace(cached)
+        return self.observe()
+
+    def _library_path(self, seed: int, tier: str) -> Path | None:
+        if self.library is None:
+            return None
+        c = self.scene_config
+        key = (f"{STATES_VERSION}-{self.fabric.code}-{tier}-g{c.grid}-dt{c.timestep}"
+               f"-it{c.iterations}")
+        return self.library / key / f"{seed}.npz"
+
+    def _generate(self, seed: int, tier: str) -> None:
         rng = np.random.default_rng([seed, TIERS.index(tier)])
         for _attempt in range(20):
             mujoco.mj_resetData(self.model, self.data)
@@ -277,11 +305,10 @@ class SimCell(Cell):
                 self.settle(rng.uniform(0.3, 1.5), 1.5)
             except CellUnstable:
                 continue
-            cov = self.geometric_coverage()
-            if 0.60 <= cov <= 0.92:
+            if 0.60 <= self.geometric_coverage() <= 0.92:
                 self._unstable = None
                 self.data.time = 0.0
-                return self.observe()
+                return
         raise CellUnstable(f"no stable initial state in the coverage window for seed {seed}")
 
     def reset_to(self, cloth: np.ndarray, settle_s: float = 0.5) -> Observation:
@@ -324,6 +351,13 @@ class SimCell(Cell):
         tris = np.round(px[self.elements]).astype(np.int32)
         cv2.fillPoly(canvas, list(tris), 1)
         return float(canvas.sum()) / self.full_area_px
+
+    def hover(self, action: Action) -> None:
+        """Both pads over their points, as at the start of an operation (for pictures)."""
+        points = self._calibration.pixel_to_table(np.array([action.left, action.right]))
+        for side, p in zip(ARMS, points, strict=True):
+            self._place_pad(side, np.array([*p[:2], self._surface_z(p[:2]) + 0.03]))
+        mujoco.mj_forward(self.model, self.data)
 
     def execute(self, action: Action) -> Outcome:
         timings: dict[str, float] = {}
@@ -377,13 +411,14 @@ class SimCell(Cell):
             # Connect rows come in xyz triples in world axes; efc_force acts on body1 (pad)
             # with the sign of J = J_body1 − J_body2.
             total += d.efc_force[rows].reshape(-1, 3).sum(axis=0)
-        f6 = np.empty(6)
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if self.pad_geom[side] in (c.geom[0], c.geom[1]):
-                mujoco.mj_contactForce(m, d, i, f6)
-                world = c.frame.reshape(3, 3).T @ f6[:3]
-                total += world if c.geom[0] == self.pad_geom[side] else -world
+        if d.ncon:
+            geoms = d.contact.geom[: d.ncon]
+            pad = self.pad_geom[side]
+            f6 = np.empty(6)
+            for i in np.nonzero((geoms[:, 0] == pad) | (geoms[:, 1] == pad))[0]:
+                mujoco.mj_contactForce(m, d, int(i), f6)
+                world = d.contact.frame[i].reshape(3, 3).T @ f6[:3]
+                total += world if geoms[i, 0] == pad else -world
         return total
 
     def _press_and_pull(self, points: np.ndarray, timings: dict[str, float],

@@ -44,6 +44,7 @@ class DualArmKinematics:
         self.idx_v = {side: np.array([self.model.joints[self.model.getJointId(
             f"{side}_joint_{i}")].idx_v for i in range(1, 7)]) for side in ARMS}
         self.tcp = {side: self.model.getFrameId(f"{side}_tcp") for side in ARMS}
+        self.frame_ids = {f.name: i for i, f in enumerate(self.model.frames)}
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
 
@@ -74,7 +75,8 @@ class DualArmKinematics:
             pose = self.data.oMf[fid]
             err_p_vec = target - pose.translation
             z_axis = pose.rotation[:, 2]
-            err_r_vec = np.cross(z_axis, DOWN)  # small-angle axis error of the tool axis
+            # Small-angle error of the tool axis: z × DOWN with DOWN = (0, 0, −1).
+            err_r_vec = np.array([-z_axis[1], z_axis[0], 0.0])
             err_p = float(np.linalg.norm(err_p_vec))
             if err_p < tol_m and np.linalg.norm(err_r_vec) < 1e-3:
                 return IKResult(q=q[iq].copy(), position_error_m=err_p, iterations=it)

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flatcell.cell import SUCCESS_COVERAGE, Action, Observation
-from flatcell.vision.candidates import CandidateSet, grid_candidates
+from flatcell.perception import perceive
+from flatcell.vision.candidates import CandidateSet
 from flatcell.vision.segment import segment
 from sim.cell import SimCell
 
@@ -28,21 +29,6 @@ class OracleChoice:
     slack_m: float
     seconds: float
     ranked: list[tuple[float, Action]] = field(default_factory=list)
-
-
-@dataclass(frozen=True)
-class Perception:
-    coverage: float
-    candidates: CandidateSet
-
-
-def perceive(obs: Observation, *, spacing_px: int = 12, band_px: int = 12,
-             full_area_px: float) -> Perception:
-    """The same vision pipeline as for camera images: mask → coverage, candidates."""
-    seg = segment(obs.image)
-    return Perception(coverage=seg.coverage(full_area_px),
-                      candidates=grid_candidates(seg.mask, seg.centroid[0],
-                                                 spacing_px=spacing_px, band_px=band_px))
 
 
 class Oracle:
@@ -97,7 +83,7 @@ class Oracle:
 
     def choose(self, obs: Observation) -> OracleChoice:
         t0 = time.perf_counter()
-        cands = perceive(obs, spacing_px=self.spacing_px, band_px=self.band_px,
+        cands = perceive(obs.image, spacing_px=self.spacing_px, band_px=self.band_px,
                          full_area_px=self.cell.full_area_px).candidates
         ranked = self.rank(cands)
         state = self.cell.save_state()

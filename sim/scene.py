@@ -78,7 +78,7 @@ def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig()) -> str:
     <geom name="table" type="plane" size="0.6 0.45 0.01" rgba="0.015 0.015 0.015 1"
           friction="0.8 0.005 0.0001" {STIFF}/>
     <camera name="top" pos="0 0 {CAMERA_HEIGHT_M}" xyaxes="1 0 0 0 1 0" fovy="{CAMERA_FOVY_DEG}"/>
-    <camera name="overview" pos="0 -1.9 1.5" xyaxes="1 0 0 0 0.55 0.83" fovy="45"/>
+    <camera name="overview" pos="0 -1.45 1.25" xyaxes="1 0 0 0 0.6 0.8" fovy="50"/>
     {frame}
     {"".join(arm_mocap_bodies(side, group=GROUP_ROBOT) for side in ARMS)}
     {pads}

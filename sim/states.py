@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 TIERS = ("buckles", "corner")
+STATES_VERSION = "s1"  # bump when the generator changes: stored state libraries are keyed by it
 VERTEX_RADIUS_M = 0.002
 HALF_SIDE_M = 0.175
 

@@ -8,7 +8,8 @@ import pytest
 from flatcell.cell import Action, CellUnstable, reward
 from flatcell.vision.segment import segment
 from sim.cell import OperationConfig, SimCell
-from sim.oracle import Oracle, perceive
+from flatcell.perception import perceive
+from sim.oracle import Oracle
 from sim.states import Band, VERTEX_RADIUS_M, buckle
 
 
@@ -117,6 +118,24 @@ def test_the_oracle_beats_its_first_guess_and_leaves_the_state_alone(cell: SimCe
     choice = Oracle(cell).choose(obs)
     assert np.array_equal(cell.cloth(), before)  # rollouts restore the saved state
     assert choice.coverage_after >= 0.95 and 1 <= choice.tries <= 4
-    cands = perceive(obs, full_area_px=cell.full_area_px).candidates
+    cands = perceive(obs.image, full_area_px=cell.full_area_px).candidates
     assert tuple(choice.action.left) in {tuple(map(float, p)) for p in cands.left}
     assert tuple(choice.action.right) in {tuple(map(float, p)) for p in cands.right}
+
+
+def test_the_state_library_gives_the_same_start_and_trajectory(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import time
+
+    fresh = SimCell("I", library=tmp_path)
+    first = fresh.reset(6)
+    assert len(list(tmp_path.rglob("6.npz"))) == 1
+    again = SimCell("I", library=tmp_path)
+    t = time.perf_counter()
+    loaded = again.reset(6)
+    assert time.perf_counter() - t < 0.2  # loaded, not regenerated
+    assert np.array_equal(first.image, loaded.image)
+    action = Action(left=(100.0, 128.0), right=(156.0, 128.0))
+    assert fresh.execute(action).travel_m == again.execute(action).travel_m
+    assert np.array_equal(fresh.cloth(), again.cloth())
+    fresh.close()
+    again.close()

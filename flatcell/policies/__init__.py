@@ -1,0 +1,41 @@
+"""Policies choose the two points: `act(perception, rng) → Action`.
+
+Built-ins: `random` (a uniform pair of candidates), `wrinkle` (the paper's Table 2 dual-arm
+wrinkle-detection baseline, our implementation), `oracle` (the simulation oracle, sim only).
+Learned checkpoints register here later. Every policy names itself and its version.
+"""
+
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+
+from flatcell.cell import Action
+from flatcell.perception import Perception
+
+
+class Policy(ABC):
+    name: str
+    version: str
+    needs_cell = False  # True for policies that use what only a simulator knows
+
+    @abstractmethod
+    def act(self, seen: Perception, rng: np.random.Generator) -> Action: ...
+
+
+POLICIES = {
+    "random": "flatcell.policies.random_pair:RandomPair",
+    "wrinkle": "flatcell.policies.wrinkle:WrinkleBaseline",
+    "oracle": "sim.oracle:OraclePolicy",
+}
+
+
+def make_policy(name: str, **kwargs: Any) -> Policy:
+    try:
+        module, _, cls = POLICIES[name].partition(":")
+    except KeyError:
+        raise ValueError(f"unknown policy {name!r}; choose from {sorted(POLICIES)}") from None
+    return getattr(importlib.import_module(module), cls)(**kwargs)
