@@ -38,7 +38,7 @@ run: setup migrate
 	@echo "  annotate:  http://$${FLATCELL_API_HOST:-127.0.0.1}:$${FLATCELL_API_PORT:-8000}/"
 	@echo "  API docs:  http://$${FLATCELL_API_HOST:-127.0.0.1}:$${FLATCELL_API_PORT:-8000}/docs"
 	@echo ""
-	exec $(BIN)/flatcell serve
+	exec $(BIN)/flatcell up --workers 1
 
 # Debian's Chromium for the browser tests (Playwright drives it; its own download is not used).
 browser:

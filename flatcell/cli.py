@@ -22,6 +22,8 @@ app.add_typer(db_app, name="db")
 app.add_typer(keys_app, name="keys")
 sim_app = typer.Typer(help="The simulated cell.", no_args_is_help=True)
 app.add_typer(sim_app, name="sim")
+jobs_app = typer.Typer(help="Jobs: submit, list, show, cancel.", no_args_is_help=True)
+app.add_typer(jobs_app, name="jobs")
 err = Console(stderr=True, soft_wrap=True)
 
 
@@ -198,13 +200,15 @@ def keys_revoke(prefix: str) -> None:
 
 @app.command()
 def bootstrap(
-    synthetic: Annotated[int, typer.Option(help="synthetic images to add to an empty queue")] = 40,
+    generate: Annotated[int, typer.Option(help="simulated fabrics to render on an empty queue")] = 40,
+    synthetic: Annotated[int, typer.Option(help="or synthetic images, added at once")] = 0,
 ) -> None:
     """First-run setup for `make run`: starter keys and something to label on an empty database."""
     from sqlalchemy import func, select
 
     from flatcell.auth import create_key
-    from flatcell.db.models import Annotator, Image
+    from flatcell.db.models import Annotator, Image, Job
+    from flatcell.jobs.service import create_job
 
     settings = get_settings()
     keyfile = settings.data_dir / "starter-keys.txt"
@@ -217,7 +221,12 @@ def bootstrap(
             keyfile.parent.mkdir(parents=True, exist_ok=True)
             keyfile.write_text("\n".join(lines) + "\n")
             os.chmod(keyfile, 0o600)
-        empty = session.scalar(select(func.count(Image.id))) == 0
+        empty = (session.scalar(select(func.count(Image.id))) == 0
+                 and session.scalar(select(func.count(Job.id))) == 0)
+        if empty and generate and not synthetic:
+            job, _ = create_job(session, "generate", {"count": generate}, created_by=None,
+                                idempotency_key="bootstrap-generate")
+            err.print(f"queued job {job.id}: render {generate} simulated fabrics to label")
     db.dispose()
     if empty and synthetic:
         synth_images(synthetic, seed=0)
@@ -283,6 +292,153 @@ def sim_demo(
         "reward": round(reward(seen.coverage, cov_after), 4),
         "images": [str(out / f"{stem}-before.png"), str(out / f"{stem}-after.png")],
     }))
+
+
+@app.command("worker")
+def worker_cmd(
+    once: Annotated[bool, typer.Option(help="exit when the queue is empty")] = False,
+    lease_s: Annotated[float, typer.Option(help="job lease, renewed by heartbeat")] = 10.0,
+) -> None:
+    """Claim and run jobs until stopped (Ctrl-C finishes nothing half-way: the lease lapses)."""
+    import logging
+    import signal
+    import threading
+
+    from worker.runner import Worker
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    w = Worker(get_settings(), lease_s=lease_s)
+    err.print(f"worker {w.id} on {get_settings().database_url}")
+    try:
+        w.run(stop=stop, exit_when_idle=once)
+    except KeyboardInterrupt:
+        stop.set()
+
+
+@app.command()
+def up(workers: Annotated[int, typer.Option(min=0, max=16)] = 1) -> None:
+    """The API plus N workers in one command (what `make run` starts); Ctrl-C stops all."""
+    import subprocess
+
+    procs = [subprocess.Popen([sys.executable, "-m", "flatcell.cli", "worker"])
+             for _ in range(workers)]
+    try:
+        serve(None, None)
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(timeout=10)
+
+
+def _parse_param(text: str) -> tuple[str, object]:
+    key, sep, value = text.partition("=")
+    if not sep:
+        _fail(f"--param takes key=value, got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+@jobs_app.command("submit")
+def jobs_submit(
+    kind: str,
+    param: Annotated[list[str] | None, typer.Option("--param", "-p",
+                                                    help="key=value (JSON values)")] = None,
+    follow: Annotated[bool, typer.Option(help="show a progress bar until it ends")] = True,
+) -> None:
+    """Queue a job (e.g. `flatcell jobs submit flatten -p policy=random -p trials=5`)."""
+    from flatcell.errors import FlatcellError
+    from flatcell.jobs.service import create_job
+
+    params = dict(_parse_param(p) for p in param or [])
+    db = _database()
+    try:
+        with db.session(write=True) as s:
+            job, _ = create_job(s, kind, params, created_by=None)
+            job_id = job.id
+    except FlatcellError as exc:
+        _fail(exc.message)
+    finally:
+        db.dispose()
+    typer.echo(job_id)
+    if follow:
+        _follow(job_id)
+
+
+def _follow(job_id: int) -> None:
+    import time
+
+    from rich.progress import Progress
+
+    from flatcell.jobs.service import get_job
+
+    db = _database()
+    with Progress(console=err, transient=False) as bar:
+        task = bar.add_task(f"job {job_id}", total=None)
+        while True:
+            with db.session() as s:
+                job = get_job(s, job_id)
+                status, done, total = job.status, job.progress_done, job.progress_total
+                error = job.error
+            bar.update(task, completed=done, total=total or None,
+                       description=f"job {job_id} {status.value}")
+            if status.finished:
+                break
+            time.sleep(0.5)
+    db.dispose()
+    err.print(f"job {job_id} {status.value}" + (f": {escape(error)}" if error else ""))
+    if status.value != "succeeded":
+        raise typer.Exit(1)
+
+
+@jobs_app.command("list")
+def jobs_list(limit: int = 20) -> None:
+    from sqlalchemy import select
+
+    from flatcell.db.models import Job
+
+    db = _database()
+    with db.session() as s:
+        for j in s.scalars(select(Job).order_by(Job.id.desc()).limit(limit)):
+            typer.echo(f"{j.id:>5}  {j.kind:<12} {j.status.value:<10} "
+                       f"{j.progress_done}/{j.progress_total}  {j.created_at:%Y-%m-%d %H:%M:%S}")
+    db.dispose()
+
+
+@jobs_app.command("show")
+def jobs_show(job_id: int) -> None:
+    from backend.api.schemas import JobPublic
+    from flatcell.errors import FlatcellError
+    from flatcell.jobs.service import get_job
+
+    db = _database()
+    try:
+        with db.session() as s:
+            typer.echo(JobPublic.model_validate(get_job(s, job_id)).model_dump_json(indent=1))
+    except FlatcellError as exc:
+        _fail(exc.message)
+    finally:
+        db.dispose()
+
+
+@jobs_app.command("cancel")
+def jobs_cancel(job_id: int) -> None:
+    from flatcell.errors import FlatcellError
+    from flatcell.jobs.service import cancel_job
+
+    db = _database()
+    try:
+        with db.session(write=True) as s:
+            cancel_job(s, job_id)
+    except FlatcellError as exc:
+        _fail(exc.message)
+    finally:
+        db.dispose()
+    err.print(f"job {job_id}: cancel requested")
 
 
 @app.command()

@@ -50,8 +50,12 @@ def ingest(
     source: str,
     name: str = "upload",
     fabric_code: str | None = None,
+    full_area_px: int | None = None,
 ) -> tuple[Image, bool]:
-    """Add one image; returns (row, created). The same bytes twice give the same row."""
+    """Add one image; returns (row, created). The same bytes twice give the same row.
+
+    ``full_area_px`` overrides the configured flat area, e.g. with the simulated camera's.
+    """
     decoded = decode_upload(data, max_bytes=settings.max_upload_bytes,
                             max_pixels=settings.max_image_pixels,
                             min_side=settings.min_image_side, name=name)
@@ -67,10 +71,11 @@ def ingest(
     result = analyse(rgb, settings, name=name)
     seg = result.segmentation
     store.put(decoded.sha256, data, decoded.ext, encode_png(rgb))
+    full = full_area_px or settings.full_area_px
     image = Image(
         sha256=decoded.sha256, source=source, original_name=name[:255], fabric_type_id=fabric_id,
         width=rgb.shape[1], height=rgb.shape[0], mask_area_px=seg.area_px,
-        full_area_px=settings.full_area_px, coverage=seg.coverage(settings.full_area_px),
+        full_area_px=full, coverage=seg.coverage(full),
         centroid_x=seg.centroid[0], centroid_y=seg.centroid[1],
     )
     image.candidates = [

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flatcell.cell import SUCCESS_COVERAGE, Action, Observation
-from flatcell.perception import perceive
+from flatcell.perception import Perception, perceive
+from flatcell.policies import Policy
 from flatcell.vision.candidates import CandidateSet
 from flatcell.vision.segment import segment
 from sim.cell import SimCell
@@ -82,9 +83,13 @@ class Oracle:
         return out
 
     def choose(self, obs: Observation) -> OracleChoice:
-        t0 = time.perf_counter()
         cands = perceive(obs.image, spacing_px=self.spacing_px, band_px=self.band_px,
                          full_area_px=self.cell.full_area_px).candidates
+        return self.choose_from(cands)
+
+    def choose_from(self, cands: CandidateSet) -> OracleChoice:
+        """The best of the top-ranked pairs, by rollouts from the cell's current state."""
+        t0 = time.perf_counter()
         ranked = self.rank(cands)
         state = self.cell.save_state()
         q = {k: v.copy() for k, v in self.cell.q.items()}
@@ -104,3 +109,17 @@ class Oracle:
         slack, action = ranked[best[1]]
         return OracleChoice(action=action, coverage_after=best[0], tries=tries, slack_m=slack,
                             seconds=time.perf_counter() - t0, ranked=ranked)
+
+
+class OraclePolicy(Policy):
+    """The oracle as a Policy: it needs the simulated cell it acts in."""
+
+    name = "oracle"
+    version = Oracle.version
+    needs_cell = True
+
+    def __init__(self, cell: SimCell, **kwargs: int) -> None:
+        self.oracle = Oracle(cell, **kwargs)
+
+    def act(self, seen: Perception, rng: np.random.Generator) -> Action:
+        return self.oracle.choose_from(seen.candidates).action

@@ -105,3 +105,4 @@ Labeller = Annotated[Annotator, Depends(require(Role.demonstrator, Role.supervis
 Supervisor = Annotated[Annotator, Depends(require(Role.supervisor, Role.admin))]
 Uploader = Annotated[Annotator, Depends(require(Role.supervisor, Role.client, Role.admin))]
 Admin = Annotated[Annotator, Depends(require(Role.admin))]
+JobClient = Annotated[Annotator, Depends(require(Role.client, Role.supervisor, Role.admin))]

@@ -7,7 +7,7 @@ from typing import Generic, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from flatcell.db.models import AnnotationKind, AnnotationSource, Review, Role, Side
+from flatcell.db.models import AnnotationKind, AnnotationSource, JobStatus, Review, Role, Side
 
 T = TypeVar("T")
 
@@ -140,3 +140,93 @@ class Health(BaseModel):
     status: str
     database: str
     version: str
+
+
+class JobCreate(BaseModel):
+    kind: str = Field(description="generate, flatten, collect, evaluate or label-oracle")
+    params: dict = Field(default_factory=dict)
+    priority: int = Field(0, ge=-100, le=100)
+
+
+class JobPublic(ORM):
+    id: int
+    kind: str
+    params: dict
+    status: JobStatus
+    priority: int
+    progress_done: int
+    progress_total: int
+    error: str | None
+    attempts: int
+    cancel_requested: bool
+    worker_id: str | None
+    created_at: dt.datetime
+    started_at: dt.datetime | None
+    finished_at: dt.datetime | None
+    result: dict | None
+
+
+class StepPublic(ORM):
+    id: int
+    index: int
+    status: str
+    coverage_before: float
+    coverage_after: float | None
+    action_px: list[float]
+    action_table_m: list[list[float]] | None
+    noise_px: list[float] | None
+    reward: float | None
+    peak_force_n: float | None
+    travel_m: float | None
+    stop_reason: str | None
+    error: str | None
+    timings_s: dict | None
+    before_url: str = ""
+    after_url: str | None = None
+
+
+class TrialPublic(ORM):
+    id: int
+    job_id: int
+    index: int
+    policy: str
+    policy_version: str
+    fabric: str
+    tier: str
+    seed: int
+    status: str
+    success: bool | None
+    operations: int
+    initial_coverage: float
+    final_coverage: float | None
+
+
+class TrialWithSteps(TrialPublic):
+    steps: list[StepPublic]
+
+
+class EvaluationPublic(ORM):
+    job_id: int
+    policy: str
+    policy_version: str
+    fabric: str
+    tier: str
+    seed_list: str
+    trials: int
+    final_success_rate: float
+    one_op_success_rate: float
+    mean_operations: float
+    std_operations: float
+    min_operations: int
+    max_operations: int
+    max_ops: int
+    created_at: dt.datetime
+
+
+class WorkerPublic(ORM):
+    id: str
+    host: str
+    pid: int
+    heartbeat_at: dt.datetime
+    job_id: int | None
+    viewer_url: str | None

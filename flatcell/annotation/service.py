@@ -18,6 +18,7 @@ from flatcell.db.models import (
     Candidate,
     Image,
     Review,
+    Role,
     Side,
     utcnow,
 )
@@ -257,4 +258,33 @@ def review(
     annotation.review = verdict
     annotation.review_note = note
     annotation.reviewed_by = reviewer.id
+    return annotation
+
+
+ORACLE_NAME = "sim-oracle"
+
+
+def record_oracle_label(session: Session, image: Image, left_px: tuple[float, float],
+                        right_px: tuple[float, float]) -> Annotation | None:
+    """A simulation-oracle demonstration: marked source=oracle, never counted as human."""
+    oracle = session.scalar(select(Annotator).where(Annotator.name == ORACLE_NAME))
+    if oracle is None:
+        oracle = Annotator(name=ORACLE_NAME, role=Role.client)
+        session.add(oracle)
+        session.flush()
+    existing = session.scalar(select(Annotation).where(
+        Annotation.image_id == image.id, Annotation.annotator_id == oracle.id,
+        Annotation.undone_at.is_(None)))
+    if existing is not None:
+        return existing
+    by_xy = {(c.x, c.y): c for c in image.candidates}
+    left = by_xy.get((int(round(left_px[0])), int(round(left_px[1]))))
+    right = by_xy.get((int(round(right_px[0])), int(round(right_px[1]))))
+    if left is None or right is None or left.side != Side.left or right.side != Side.right:
+        return None  # the oracle chose from the same grid; a mismatch means other settings
+    annotation = Annotation(image_id=image.id, annotator_id=oracle.id, kind=AnnotationKind.label,
+                            source=AnnotationSource.oracle, left_candidate_id=left.id,
+                            right_candidate_id=right.id, review=Review.pending)
+    session.add(annotation)
+    session.flush()
     return annotation

@@ -6,6 +6,8 @@ import datetime as dt
 import enum
 
 from sqlalchemy import (
+    JSON,
+    Boolean,
     CheckConstraint,
     DateTime,
     Enum,
@@ -196,3 +198,157 @@ class Annotation(Base):
     left: Mapped[Candidate | None] = relationship(foreign_keys=[left_candidate_id])
     right: Mapped[Candidate | None] = relationship(foreign_keys=[right_candidate_id])
 
+
+
+class JobStatus(str, enum.Enum):
+    queued = "queued"
+    running = "running"
+    succeeded = "succeeded"
+    failed = "failed"
+    cancelled = "cancelled"
+
+    @property
+    def finished(self) -> bool:
+        return self in (JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled)
+
+
+class Job(Base):
+    """A unit of work for a worker: the database is the queue (leases renewed by heartbeat)."""
+
+    __tablename__ = "jobs"
+    __table_args__ = (Index("ix_jobs_claim", "status", "priority", "id"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    kind: Mapped[str] = mapped_column(String(16))
+    params: Mapped[dict] = mapped_column(JSON)
+    status: Mapped[JobStatus] = mapped_column(_enum(JobStatus, "job_status"),
+                                              default=JobStatus.queued)
+    priority: Mapped[int] = mapped_column(Integer, default=0)
+    idempotency_key: Mapped[str | None] = mapped_column(String(128), unique=True)
+    request_hash: Mapped[str] = mapped_column(String(64))
+    created_by: Mapped[int | None] = mapped_column(ForeignKey("annotators.id"))
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
+    started_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+    finished_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+    progress_done: Mapped[int] = mapped_column(Integer, default=0)
+    progress_total: Mapped[int] = mapped_column(Integer, default=0)
+    error: Mapped[str | None] = mapped_column(Text)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    worker_id: Mapped[str | None] = mapped_column(String(96))
+    lease_expires_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+    result: Mapped[dict | None] = mapped_column(JSON)
+
+
+class JobRun(Base):
+    """One claim of a job by a worker: the audit trail of attempts and takeovers."""
+
+    __tablename__ = "job_runs"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
+    worker_id: Mapped[str] = mapped_column(String(96))
+    started_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
+    ended_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+    outcome: Mapped[str | None] = mapped_column(String(16))
+
+
+class WorkerRow(Base):
+    """A live worker process, as its heartbeat reports it (and its 3-D viewer, if any)."""
+
+    __tablename__ = "workers"
+
+    id: Mapped[str] = mapped_column(String(96), primary_key=True)
+    host: Mapped[str] = mapped_column(String(128))
+    pid: Mapped[int] = mapped_column(Integer)
+    started_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
+    heartbeat_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
+    job_id: Mapped[int | None] = mapped_column(Integer)
+    viewer_url: Mapped[str | None] = mapped_column(String(255))
+
+
+class Trial(Base):
+    """One episode: a seeded start, a policy, up to max_ops operations."""
+
+    __tablename__ = "trials"
+    __table_args__ = (UniqueConstraint("job_id", "index"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
+    index: Mapped[int] = mapped_column(Integer)
+    policy: Mapped[str] = mapped_column(String(64))
+    policy_version: Mapped[str] = mapped_column(String(32))
+    fabric: Mapped[str] = mapped_column(String(4))
+    tier: Mapped[str] = mapped_column(String(16))
+    seed: Mapped[int] = mapped_column(Integer)
+    status: Mapped[str] = mapped_column(String(16), default="running")  # running, done, failed
+    success: Mapped[bool | None] = mapped_column(Boolean)
+    operations: Mapped[int] = mapped_column(Integer, default=0)
+    initial_coverage: Mapped[float] = mapped_column(Float)
+    final_coverage: Mapped[float | None] = mapped_column(Float)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
+    finished_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+
+    steps: Mapped[list[Step]] = relationship(back_populates="trial", order_by="Step.index")
+
+
+class Step(Base):
+    """One operation, written once: unique per (trial, index)."""
+
+    __tablename__ = "steps"
+    __table_args__ = (UniqueConstraint("trial_id", "index"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    trial_id: Mapped[int] = mapped_column(ForeignKey("trials.id", ondelete="CASCADE"), index=True)
+    index: Mapped[int] = mapped_column(Integer)
+    status: Mapped[str] = mapped_column(String(16))  # ok, failed
+    before_sha: Mapped[str] = mapped_column(String(64))
+    after_sha: Mapped[str | None] = mapped_column(String(64))
+    coverage_before: Mapped[float] = mapped_column(Float)
+    coverage_after: Mapped[float | None] = mapped_column(Float)
+    action_px: Mapped[list] = mapped_column(JSON)  # [x_left, y_left, x_right, y_right]
+    action_table_m: Mapped[list | None] = mapped_column(JSON)  # [[x, y, z] left, right]
+    noise_px: Mapped[list | None] = mapped_column(JSON)
+    reward: Mapped[float | None] = mapped_column(Float)
+    peak_force_n: Mapped[float | None] = mapped_column(Float)
+    travel_m: Mapped[float | None] = mapped_column(Float)
+    stop_reason: Mapped[str | None] = mapped_column(String(16))
+    error: Mapped[str | None] = mapped_column(Text)
+    timings_s: Mapped[dict | None] = mapped_column(JSON)
+    state_file: Mapped[str | None] = mapped_column(String(255))  # sim state after, to resume
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
+
+    trial: Mapped[Trial] = relationship(back_populates="steps")
+
+
+class SeedList(Base):
+    """Fixed, stored seeds: every policy is evaluated on the same starts (paired comparisons)."""
+
+    __tablename__ = "seed_lists"
+
+    name: Mapped[str] = mapped_column(String(64), primary_key=True)
+    seeds: Mapped[list] = mapped_column(JSON)
+
+
+class EvaluationRow(Base):
+    """One row of the paper's Table 2: a policy on a fabric type over a seed list."""
+
+    __tablename__ = "evaluation_rows"
+    __table_args__ = (UniqueConstraint("job_id", "policy", "fabric"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
+    policy: Mapped[str] = mapped_column(String(64))
+    policy_version: Mapped[str] = mapped_column(String(32))
+    fabric: Mapped[str] = mapped_column(String(4))
+    tier: Mapped[str] = mapped_column(String(16))
+    seed_list: Mapped[str] = mapped_column(String(64))
+    trials: Mapped[int] = mapped_column(Integer)
+    final_success_rate: Mapped[float] = mapped_column(Float)
+    one_op_success_rate: Mapped[float] = mapped_column(Float)
+    mean_operations: Mapped[float] = mapped_column(Float)
+    std_operations: Mapped[float] = mapped_column(Float)
+    min_operations: Mapped[int] = mapped_column(Integer)
+    max_operations: Mapped[int] = mapped_column(Integer)
+    max_ops: Mapped[int] = mapped_column(Integer)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)

@@ -13,7 +13,8 @@ from flatcell.db.models import Base, FabricType
 from flatcell.db.session import Database
 from flatcell.config import Settings
 
-TABLES = {"fabric_types", "annotators", "api_keys", "images", "candidates", "annotations"}
+TABLES = {"fabric_types", "annotators", "api_keys", "images", "candidates", "annotations",
+          "jobs", "job_runs", "workers", "trials", "steps", "seed_lists", "evaluation_rows"}
 
 
 def tables(url: str) -> set[str]:

@@ -1,0 +1,167 @@
+"""Jobs over REST: create (202 + Location, Idempotency-Key), follow (SSE), cancel; trials,
+steps with their images, evaluation tables, workers."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import AsyncIterator
+from typing import Annotated
+
+from fastapi import APIRouter, Header, Query, Response
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import FileResponse
+from fastapi.sse import EventSourceResponse, ServerSentEvent
+from sqlalchemy import func, select
+
+from backend.api.deps import DatabaseDep, JobClient, ReadSession, StoreDep
+from backend.api.schemas import (
+    EvaluationPublic,
+    JobCreate,
+    JobPublic,
+    ListOf,
+    StepPublic,
+    TrialPublic,
+    TrialWithSteps,
+    WorkerPublic,
+)
+from flatcell.db.models import EvaluationRow, Job, JobStatus, Step, Trial, WorkerRow
+from flatcell.errors import NotFound
+from flatcell.jobs import service
+
+router = APIRouter(tags=["jobs"])
+EVENT_POLL_S = 0.25
+
+
+def step_public(step: Step) -> StepPublic:
+    out = StepPublic.model_validate(step)
+    return out.model_copy(update={
+        "before_url": f"/api/steps/{step.id}/before.png",
+        "after_url": f"/api/steps/{step.id}/after.png" if step.after_sha else None})
+
+
+@router.post("/jobs", status_code=202, response_model=JobPublic)
+def create_job(
+    db: DatabaseDep, user: JobClient, body: JobCreate, response: Response,
+    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key")] = None,
+) -> JobPublic:
+    """Queue a job. Repeating a request with the same Idempotency-Key returns the same job."""
+    with db.session(write=True) as s:
+        job, created = service.create_job(s, body.kind, body.params, created_by=user,
+                                          idempotency_key=idempotency_key,
+                                          priority=body.priority)
+        out = JobPublic.model_validate(job)
+    response.headers["Location"] = f"/api/jobs/{out.id}"
+    if not created:
+        response.headers["Idempotent-Replayed"] = "true"
+    return out
+
+
+@router.get("/jobs", response_model=ListOf[JobPublic])
+def list_jobs(session: ReadSession, _: JobClient, status: JobStatus | None = None,
+              kind: str | None = None, offset: Annotated[int, Query(ge=0)] = 0,
+              limit: Annotated[int, Query(ge=1, le=500)] = 50) -> object:
+    conds = [c for c in ((Job.status == status) if status else None,
+                         (Job.kind == kind) if kind else None) if c is not None]
+    rows = session.scalars(select(Job).where(*conds).order_by(Job.id.desc())
+                           .offset(offset).limit(limit))
+    count = session.scalar(select(func.count(Job.id)).where(*conds)) or 0
+    return ListOf[JobPublic](data=[JobPublic.model_validate(r) for r in rows], count=count)
+
+
+@router.get("/jobs/{job_id}", response_model=JobPublic)
+def get_job(session: ReadSession, _: JobClient, job_id: int) -> object:
+    return JobPublic.model_validate(service.get_job(session, job_id))
+
+
+@router.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobPublic)
+def cancel_job(db: DatabaseDep, _: JobClient, job_id: int) -> JobPublic:
+    """Cancel: at once if queued, within a second if running."""
+    with db.session(write=True) as s:
+        return JobPublic.model_validate(service.cancel_job(s, job_id))
+
+
+def _snapshot(db: DatabaseDep, job_id: int, after_step: int) -> tuple[JobPublic, list[dict]]:
+    with db.session() as s:
+        job = JobPublic.model_validate(service.get_job(s, job_id))
+        rows = s.execute(
+            select(Step, Trial.index, Trial.id).join(Trial, Step.trial_id == Trial.id)
+            .where(Trial.job_id == job_id, Step.id > after_step).order_by(Step.id)
+        ).all()
+        steps = [{"trial_id": tid, "trial_index": tindex, **step_public(st).model_dump(mode="json"),
+                  "step_id": st.id} for st, tindex, tid in rows]
+    return job, steps
+
+
+@router.get("/jobs/{job_id}/events", response_class=EventSourceResponse)
+async def job_events(db: DatabaseDep, _: JobClient, job_id: int) -> AsyncIterator[ServerSentEvent]:
+    """Server-sent events: `progress` when it changes, `step` for each finished operation,
+    then `end` with the final status."""
+    job, _steps = await run_in_threadpool(_snapshot, db, job_id, 2**62)  # 404 before streaming
+    last_step, last_progress = 0, None
+    while True:
+        job, steps = await run_in_threadpool(_snapshot, db, job_id, last_step)
+        for st in steps:
+            last_step = st["step_id"]
+            yield ServerSentEvent(event="step", data=st, id=str(last_step))
+        progress = (job.status.value, job.progress_done, job.progress_total)
+        if progress != last_progress:
+            last_progress = progress
+            yield ServerSentEvent(event="progress", data={
+                "status": job.status.value, "done": job.progress_done,
+                "total": job.progress_total})
+        if job.status.finished:
+            yield ServerSentEvent(event="end", data=job.model_dump(mode="json"))
+            return
+        await asyncio.sleep(EVENT_POLL_S)
+
+
+@router.get("/jobs/{job_id}/trials", response_model=ListOf[TrialPublic])
+def job_trials(session: ReadSession, _: JobClient, job_id: int) -> object:
+    service.get_job(session, job_id)
+    rows = list(session.scalars(select(Trial).where(Trial.job_id == job_id).order_by(Trial.index)))
+    return ListOf[TrialPublic](data=[TrialPublic.model_validate(r) for r in rows], count=len(rows))
+
+
+@router.get("/trials/{trial_id}", response_model=TrialWithSteps)
+def get_trial(session: ReadSession, _: JobClient, trial_id: int) -> object:
+    trial = session.get(Trial, trial_id)
+    if trial is None:
+        raise NotFound(f"trial {trial_id} does not exist")
+    base = TrialPublic.model_validate(trial).model_dump()
+    return TrialWithSteps(**base, steps=[step_public(s) for s in trial.steps])
+
+
+@router.get("/steps/{step_id}/{which}.png", response_class=FileResponse)
+def step_image(session: ReadSession, store: StoreDep, _: JobClient, step_id: int,
+               which: str) -> FileResponse:
+    step = session.get(Step, step_id)
+    if step is None:
+        raise NotFound(f"step {step_id} does not exist")
+    if which not in ("before", "after"):
+        raise NotFound("step images are before.png and after.png")
+    sha = step.before_sha if which == "before" else step.after_sha
+    if sha is None:
+        raise NotFound(f"step {step_id} failed and has no after image")
+    return FileResponse(store.step_path(sha), media_type="image/png",
+                        headers={"Cache-Control": "private, max-age=31536000, immutable"})
+
+
+@router.get("/evaluations", response_model=ListOf[EvaluationPublic])
+def evaluations(session: ReadSession, _: JobClient, policy: str | None = None,
+                fabric: str | None = None, tier: str | None = None,
+                job_id: int | None = None) -> object:
+    """The paper's Table 2 rows (and, by fabric, Figure 14) from stored evaluations."""
+    conds = [c for c in ((EvaluationRow.policy == policy) if policy else None,
+                         (EvaluationRow.fabric == fabric) if fabric else None,
+                         (EvaluationRow.tier == tier) if tier else None,
+                         (EvaluationRow.job_id == job_id) if job_id else None) if c is not None]
+    rows = list(session.scalars(select(EvaluationRow).where(*conds).order_by(EvaluationRow.id)))
+    return ListOf[EvaluationPublic](data=[EvaluationPublic.model_validate(r) for r in rows],
+                                    count=len(rows))
+
+
+@router.get("/workers", response_model=ListOf[WorkerPublic])
+def workers(session: ReadSession, _: JobClient) -> object:
+    rows = list(session.scalars(select(WorkerRow).order_by(WorkerRow.started_at)))
+    return ListOf[WorkerPublic](data=[WorkerPublic.model_validate(r) for r in rows],
+                                count=len(rows))

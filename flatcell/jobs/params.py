@@ -1,0 +1,114 @@
+"""Job kinds and their parameters. Each kind validates its own params; errors say what is wrong."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from flatcell.errors import InvalidInput
+from flatcell.policies import POLICIES
+
+FabricCode = Literal["I", "II", "III", "IV"]
+Tier = Literal["buckles", "corner"]
+
+
+class _Params(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+def _known_policy(name: str) -> str:
+    if name not in POLICIES:
+        raise ValueError(f"unknown policy {name!r}; choose from {sorted(POLICIES)}")
+    return name
+
+
+class Fault(_Params):
+    """A fault drill: corrupt the simulation before this operation (tests, rehearsals)."""
+
+    trial: int = Field(ge=0)
+    step: int = Field(ge=0)
+    kind: Literal["nan"] = "nan"
+
+
+class GenerateParams(_Params):
+    """Render `count` seeded deformed fabrics into the labelling queue."""
+
+    count: int = Field(ge=1, le=100_000)
+    fabric: FabricCode = "I"
+    tier: Tier = "buckles"
+    seed_start: int = Field(0, ge=0)
+
+
+class LabelOracleParams(GenerateParams):
+    """Like generate, and the simulation oracle labels each image (source: oracle)."""
+
+
+class EpisodeParams(_Params):
+    policy: str
+    trials: int = Field(ge=1, le=10_000)
+    fabric: FabricCode = "I"
+    tier: Tier = "buckles"
+    max_ops: int = Field(10, ge=1, le=100)
+    seed_start: int = Field(0, ge=0)
+    fault: Fault | None = None
+
+    @field_validator("policy")
+    @classmethod
+    def _policy(cls, v: str) -> str:
+        return _known_policy(v)
+
+
+class FlattenParams(EpisodeParams):
+    """Run a policy on `trials` seeded starts, each to 95% coverage or `max_ops` operations."""
+
+
+class CollectParams(EpisodeParams):
+    """RL data: the policy's actions (exploitation) or with Gaussian noise (exploration)."""
+
+    sigma_px: float = Field(6.0, ge=0.0, le=64.0)
+    explore_fraction: float = Field(0.5, ge=0.0, le=1.0)
+
+
+class EvaluateParams(_Params):
+    """The paper's protocol: every policy on the same stored seeds, per fabric type."""
+
+    policies: list[str] = Field(min_length=1, max_length=16)
+    fabrics: list[FabricCode] = Field(default_factory=lambda: ["I"], min_length=1)
+    tier: Tier = "buckles"
+    seed_list: str = "table2"
+    seeds: int | None = Field(None, ge=1, le=10_000, description="use only the first N seeds")
+    max_ops: int = Field(10, ge=1, le=100)
+
+    @field_validator("policies")
+    @classmethod
+    def _policies(cls, v: list[str]) -> list[str]:
+        for name in v:
+            _known_policy(name)
+        if len(set(v)) != len(v):
+            raise ValueError("a policy is listed twice")
+        return v
+
+
+KINDS: dict[str, type[_Params]] = {
+    "generate": GenerateParams,
+    "flatten": FlattenParams,
+    "collect": CollectParams,
+    "evaluate": EvaluateParams,
+    "label-oracle": LabelOracleParams,
+}
+
+
+def validate_params(kind: str, params: dict) -> dict:
+    """The params as stored (defaults filled in), or InvalidInput naming every problem."""
+    model = KINDS.get(kind)
+    if model is None:
+        raise InvalidInput(f"unknown job kind {kind!r}; choose from {sorted(KINDS)}")
+    try:
+        return model.model_validate(params).model_dump(mode="json")
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc']) or 'params'}: {e['msg'].removeprefix('Value error, ')}"
+            for e in exc.errors()
+        )
+        raise InvalidInput(f"invalid {kind} params: {problems}") from None

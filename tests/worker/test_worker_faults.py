@@ -1,0 +1,133 @@
+"""Fault tests with real worker processes on a real SQLite database."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+from sqlalchemy import func, select
+
+from flatcell.config import Settings
+from flatcell.db.models import Job, JobRun, JobStatus, Step, Trial
+from flatcell.db.session import Database
+from flatcell.jobs.service import cancel_job, create_job
+from tests.worker.helpers import start_worker, stop, wait_for
+
+pytestmark = pytest.mark.timeout(240)
+
+
+def submit(db: Database, kind: str, **params: object) -> int:
+    with db.session(write=True) as s:
+        return create_job(s, kind, params, created_by=None)[0].id
+
+
+def job(db: Database, job_id: int) -> Job:
+    with db.session() as s:
+        j = s.get(Job, job_id)
+        assert j is not None
+        return j
+
+
+def steps_of(db: Database, job_id: int) -> dict[int, list[int]]:
+    with db.session() as s:
+        rows = s.execute(select(Trial.index, Step.index).join(Step, Step.trial_id == Trial.id)
+                         .where(Trial.job_id == job_id).order_by(Trial.index, Step.index)).all()
+    out: dict[int, list[int]] = {}
+    for t, k in rows:
+        out.setdefault(t, []).append(k)
+    return out
+
+
+def test_a_killed_worker_is_taken_over_and_no_step_is_lost_or_doubled(
+    settings: Settings, db: Database, tmp_path: Path
+) -> None:
+    job_id = submit(db, "flatten", policy="random", trials=2, max_ops=4)
+    a = start_worker(settings, lease_s=2.0, log=tmp_path / "a.log")
+    try:
+        wait_for(lambda: steps_of(db, job_id).get(0, []), 90, "the first step")
+        os.kill(a.pid, signal.SIGKILL)  # no cleanup, no final write: the lease just lapses
+        a.wait()
+        killed_at = steps_of(db, job_id)
+        b = start_worker(settings, lease_s=2.0, log=tmp_path / "b.log")
+        try:
+            wait_for(lambda: job(db, job_id).status.finished, 150, "the job to finish")
+        finally:
+            stop(b)
+    finally:
+        stop(a)
+    done = job(db, job_id)
+    assert done.status == JobStatus.succeeded, (tmp_path / "b.log").read_text()[-3000:]
+    assert done.attempts == 2
+    final = steps_of(db, job_id)
+    assert sorted(final) == [0, 1]
+    for trial, idx in final.items():
+        assert idx == list(range(len(idx))), f"trial {trial} steps {idx}"  # each once, no gap
+    for trial, idx in killed_at.items():
+        assert final[trial][: len(idx)] == idx  # what was written before the kill stayed
+    with db.session() as s:
+        runs = list(s.scalars(select(JobRun).where(JobRun.job_id == job_id).order_by(JobRun.id)))
+    assert [r.outcome for r in runs] == ["lost", "succeeded"]
+    assert runs[0].worker_id != runs[1].worker_id
+
+
+def test_a_nan_marks_the_step_failed_and_the_job_carries_on(settings: Settings, db: Database,
+                                                             tmp_path: Path) -> None:
+    job_id = submit(db, "flatten", policy="random", trials=2, max_ops=2,
+                    fault={"trial": 0, "step": 1})
+    w = start_worker(settings, once=True, log=tmp_path / "w.log")
+    try:
+        w.wait(timeout=180)
+    finally:
+        stop(w)
+    assert job(db, job_id).status == JobStatus.succeeded, (tmp_path / "w.log").read_text()[-3000:]
+    with db.session() as s:
+        rows = s.execute(select(Trial.index, Trial.status, Step.index, Step.status,
+                                Step.stop_reason, Step.error)
+                         .join(Step, Step.trial_id == Trial.id).where(Trial.job_id == job_id)
+                         .order_by(Trial.index, Step.index)).all()
+    first = [r for r in rows if r[0] == 0]
+    assert [(r[2], r[3]) for r in first] == [(0, "ok"), (1, "failed")]
+    assert first[1][4] == "unstable" and "NaN" in first[1][5]
+    assert first[0][1] == "failed"
+    second = [r for r in rows if r[0] == 1]
+    assert second and all(r[3] == "ok" for r in second)  # the next trial ran normally
+
+
+def test_cancel_stops_a_running_job_within_a_second(settings: Settings, db: Database,
+                                                    tmp_path: Path) -> None:
+    job_id = submit(db, "flatten", policy="random", trials=20, max_ops=5)
+    w = start_worker(settings, log=tmp_path / "w.log")
+    try:
+        wait_for(lambda: steps_of(db, job_id), 90, "the first step")
+        with db.session(write=True) as s:
+            cancel_job(s, job_id)
+        t0 = time.monotonic()
+        wait_for(lambda: job(db, job_id).status.finished, 5, "the cancel", every=0.02)
+        elapsed = time.monotonic() - t0
+    finally:
+        stop(w)
+    assert job(db, job_id).status == JobStatus.cancelled
+    assert elapsed < 1.0, f"cancel took {elapsed:.2f} s"
+
+
+def test_two_workers_never_run_the_same_job(settings: Settings, db: Database,
+                                            tmp_path: Path) -> None:
+    ids = [submit(db, "generate", count=1, seed_start=100 + i) for i in range(6)]
+    workers = [start_worker(settings, once=True, log=tmp_path / f"w{i}.log") for i in range(2)]
+    try:
+        for w in workers:
+            w.wait(timeout=180)
+    finally:
+        for w in workers:
+            stop(w)
+    with db.session() as s:
+        runs = s.execute(select(JobRun.job_id, func.count(), func.min(JobRun.worker_id))
+                         .group_by(JobRun.job_id)).all()
+        statuses = {j.id: j.status for j in s.scalars(select(Job))}
+    assert {r[0] for r in runs} == set(ids)
+    assert all(n == 1 for _, n, _ in runs)  # exactly one claim each
+    assert len({w for *_, w in runs}) == 2  # and both workers did some
+    assert set(statuses.values()) == {JobStatus.succeeded}

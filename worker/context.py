@@ -1,0 +1,50 @@
+"""What a running job can reach: the database, the image store, the cell, cancellation."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from flatcell.config import Settings
+from flatcell.db.session import Database
+from flatcell.images import ImageStore
+
+
+class Cancelled(Exception):
+    """The job was cancelled; stop between (or inside) operations."""
+
+
+class LeaseLost(Exception):
+    """Another worker holds this job now; stop without writing more."""
+
+
+@dataclass
+class JobContext:
+    db: Database
+    settings: Settings
+    store: ImageStore
+    worker_id: str
+    job_id: int
+    get_cell: Callable[[], Any]
+    cancelled: threading.Event = field(default_factory=threading.Event)
+    lost: threading.Event = field(default_factory=threading.Event)
+
+    def check(self) -> None:
+        """Raise if the job must stop: called between operations and inside the simulation."""
+        if self.lost.is_set():
+            raise LeaseLost(f"job {self.job_id} was taken over by another worker")
+        if self.cancelled.is_set():
+            raise Cancelled(f"job {self.job_id} was cancelled")
+
+    def cell(self) -> Any:
+        """The worker's cell (made once per worker, reused across jobs and fabrics)."""
+        cell = self.get_cell()
+        cell.on_frame = lambda _cell: self.check()  # cancel even in mid-operation
+        return cell
+
+    @property
+    def state_dir(self) -> Path:
+        return self.settings.data_dir / "sim-states"

@@ -1,0 +1,127 @@
+"""What each job kind does. Each is resumable: it skips the work already recorded."""
+
+from __future__ import annotations
+
+import numpy as np
+from sqlalchemy import select
+
+from flatcell.annotation.service import record_oracle_label
+from flatcell.db.models import EvaluationRow, Job, SeedList, Trial
+from flatcell.errors import InvalidInput
+from flatcell.images import encode_png
+from flatcell.ingest import ingest
+from flatcell.jobs.service import set_progress
+from worker.context import JobContext
+from worker.episodes import TrialSpec, policy_for, run_trial
+
+
+def run_generate(ctx: JobContext, job: Job, *, label: bool = False) -> dict:
+    """Render seeded starts into the labelling queue (and, for label-oracle, label them)."""
+    p = job.params
+    cell = ctx.cell()
+    oracle = policy_for(ctx, "oracle") if label else None
+    added = 0
+    for i in range(job.progress_done, p["count"]):
+        ctx.check()
+        seed = p["seed_start"] + i
+        obs = cell.reset(seed, p["fabric"], p["tier"])
+        choice = oracle.oracle.choose(obs) if oracle is not None else None  # type: ignore[attr-defined]
+        with ctx.db.session(write=True) as s:
+            image, created = ingest(s, ctx.store, encode_png(obs.image), ctx.settings,
+                                    source="sim", name=f"sim-{p['fabric']}-{p['tier']}-{seed}",
+                                    fabric_code=p["fabric"], full_area_px=cell.full_area_px)
+            added += created
+            if choice is not None:
+                record_oracle_label(s, image, choice.action.left, choice.action.right)
+            set_progress(s, job.id, i + 1)
+    return {"images_added": added}
+
+
+def _trial_loop(ctx: JobContext, job: Job, specs: list[TrialSpec]) -> list[Trial]:
+    trials = []
+    for n, spec in enumerate(specs):
+        ctx.check()
+        trials.append(run_trial(ctx, job.id, spec))
+        with ctx.db.session(write=True) as s:
+            set_progress(s, job.id, n + 1)
+    return trials
+
+
+def _summary(trials: list[Trial]) -> dict:
+    ops = [t.operations for t in trials]
+    return {"trials": len(trials), "successes": sum(bool(t.success) for t in trials),
+            "mean_operations": round(float(np.mean(ops)), 3) if ops else 0.0}
+
+
+def run_flatten(ctx: JobContext, job: Job) -> dict:
+    p = job.params
+    fault = p.get("fault") or {}
+    specs = [TrialSpec(index=i, policy=p["policy"], fabric=p["fabric"], tier=p["tier"],
+                       seed=p["seed_start"] + i, max_ops=p["max_ops"],
+                       fault_step=fault.get("step") if fault.get("trial") == i else None)
+             for i in range(p["trials"])]
+    return _summary(_trial_loop(ctx, job, specs))
+
+
+def run_collect(ctx: JobContext, job: Job) -> dict:
+    """Exploitation trials take the policy's actions; exploration trials add N(0, σ²) px."""
+    p = job.params
+    n_explore = int(round(p["explore_fraction"] * p["trials"]))
+    specs = [TrialSpec(index=i, policy=p["policy"], fabric=p["fabric"], tier=p["tier"],
+                       seed=p["seed_start"] + i, max_ops=p["max_ops"],
+                       sigma_px=p["sigma_px"] if i < n_explore else 0.0)
+             for i in range(p["trials"])]
+    out = _summary(_trial_loop(ctx, job, specs))
+    return {**out, "exploration_trials": n_explore, "sigma_px": p["sigma_px"]}
+
+
+def run_evaluate(ctx: JobContext, job: Job) -> dict:
+    """Every policy × fabric on the same stored seeds; one Table 2 row per pair."""
+    p = job.params
+    with ctx.db.session() as s:
+        seed_list = s.get(SeedList, p["seed_list"])
+        if seed_list is None:
+            raise InvalidInput(f"no stored seed list {p['seed_list']!r}")
+        seeds = list(seed_list.seeds)[: p["seeds"] or None]
+    with ctx.db.session(write=True) as s:
+        set_progress(s, job.id, job.progress_done, len(p["policies"]) * len(p["fabrics"]) * len(seeds))
+    specs = [TrialSpec(index=(pi * len(p["fabrics"]) + fi) * len(seeds) + si, policy=policy,
+                       fabric=fabric, tier=p["tier"], seed=seed, max_ops=p["max_ops"])
+             for pi, policy in enumerate(p["policies"])
+             for fi, fabric in enumerate(p["fabrics"])
+             for si, seed in enumerate(seeds)]
+    trials = _trial_loop(ctx, job, specs)
+    rows = []
+    with ctx.db.session(write=True) as s:
+        for policy in p["policies"]:
+            for fabric in p["fabrics"]:
+                group = [t for t in trials if t.policy == policy and t.fabric == fabric]
+                ops = np.array([t.operations for t in group])
+                one_op = [t for t in group if t.success and t.operations == 1]
+                row = EvaluationRow(
+                    job_id=job.id, policy=policy, policy_version=group[0].policy_version,
+                    fabric=fabric, tier=p["tier"], seed_list=p["seed_list"], trials=len(group),
+                    final_success_rate=float(np.mean([bool(t.success) for t in group])),
+                    one_op_success_rate=len(one_op) / len(group),
+                    mean_operations=float(ops.mean()), std_operations=float(ops.std()),
+                    min_operations=int(ops.min()), max_operations=int(ops.max()),
+                    max_ops=p["max_ops"])
+                existing = s.scalar(select(EvaluationRow).where(
+                    EvaluationRow.job_id == job.id, EvaluationRow.policy == policy,
+                    EvaluationRow.fabric == fabric))
+                if existing is None:
+                    s.add(row)
+                rows.append({"policy": policy, "fabric": fabric,
+                             "final_success_rate": row.final_success_rate,
+                             "one_op_success_rate": row.one_op_success_rate,
+                             "mean_operations": round(row.mean_operations, 3)})
+    return {"rows": rows}
+
+
+RUNNERS = {
+    "generate": run_generate,
+    "label-oracle": lambda ctx, job: run_generate(ctx, job, label=True),
+    "flatten": run_flatten,
+    "collect": run_collect,
+    "evaluate": run_evaluate,
+}

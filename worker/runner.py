@@ -1,0 +1,141 @@
+"""`flatcell worker`: claim one job at a time, run it, renew its lease by heartbeat.
+
+A heartbeat thread renews the job's lease every third of its length and polls for
+cancellation every 0.25 s; the running job checks those flags between operations and inside
+the simulation, so a cancel lands within a second. A worker killed outright stops renewing,
+its lease expires, and another worker takes the job over where the steps end.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+import time
+import traceback
+import uuid
+from typing import Any
+
+from sqlalchemy import delete
+
+from flatcell.config import Settings
+from flatcell.db.models import JobStatus, WorkerRow, utcnow
+from flatcell.db.session import Database
+from flatcell.errors import FlatcellError
+from flatcell.images import ImageStore
+from flatcell.jobs import service
+from worker.context import Cancelled, JobContext, LeaseLost
+from worker.kinds import RUNNERS
+
+log = logging.getLogger("flatcell.worker")
+POLL_S = 0.25
+
+
+class Worker:
+    def __init__(self, settings: Settings, *, worker_id: str | None = None,
+                 lease_s: float = 10.0, idle_sleep_s: float = 0.2) -> None:
+        self.settings = settings
+        self.db = Database(settings)
+        self.store = ImageStore(settings.data_dir)
+        self.id = worker_id or f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        self.lease_s = lease_s
+        self.idle_sleep_s = idle_sleep_s
+        self._cell: Any = None
+
+    def cell(self) -> Any:
+        if self._cell is None:
+            from flatcell.cell import make_cell
+
+            self._cell = make_cell("sim", library=self.settings.data_dir / "sim-states" / "library")
+        return self._cell
+
+    def _register(self, job_id: int | None) -> None:
+        with self.db.session(write=True) as s:
+            row = s.get(WorkerRow, self.id)
+            if row is None:
+                row = WorkerRow(id=self.id, host=socket.gethostname(), pid=os.getpid())
+                s.add(row)
+            row.heartbeat_at = utcnow()
+            row.job_id = job_id
+
+    def run(self, *, stop: threading.Event | None = None, max_jobs: int | None = None,
+            exit_when_idle: bool = False) -> int:
+        """Work until stopped (or after max_jobs, or when the queue is empty); returns jobs run."""
+        stop = stop or threading.Event()
+        ran = 0
+        last_beat = 0.0
+        try:
+            while not stop.is_set() and (max_jobs is None or ran < max_jobs):
+                if time.monotonic() - last_beat > 2.0:
+                    self._register(None)
+                    last_beat = time.monotonic()
+                with self.db.session(write=True) as s:
+                    job = service.claim(s, self.id, lease_s=self.lease_s)
+                    job_id = job.id if job else None
+                if job_id is None:
+                    if exit_when_idle:
+                        break
+                    stop.wait(self.idle_sleep_s)
+                    continue
+                self.run_job(job_id)
+                ran += 1
+        finally:
+            with self.db.session(write=True) as s:
+                s.execute(delete(WorkerRow).where(WorkerRow.id == self.id))
+            if self._cell is not None:
+                self._cell.close()
+            self.db.dispose()
+        return ran
+
+    def _heartbeat(self, ctx: JobContext, done: threading.Event) -> None:
+        last_renew = time.monotonic()
+        while not done.wait(POLL_S):
+            try:
+                renew = time.monotonic() - last_renew >= self.lease_s / 3
+                with self.db.session(write=renew) as s:
+                    if renew:
+                        ours, cancel = service.heartbeat(s, ctx.job_id, self.id,
+                                                         lease_s=self.lease_s)
+                        last_renew = time.monotonic()
+                    else:
+                        job = service.get_job(s, ctx.job_id)
+                        ours = job.worker_id == self.id and job.status == JobStatus.running
+                        cancel = job.cancel_requested
+                if not ours:
+                    ctx.lost.set()
+                if cancel:
+                    ctx.cancelled.set()
+            except Exception:  # a busy database: try again at the next beat
+                log.exception("heartbeat failed")
+
+    def run_job(self, job_id: int) -> JobStatus:
+        ctx = JobContext(db=self.db, settings=self.settings, store=self.store,
+                         worker_id=self.id, job_id=job_id, get_cell=self.cell)
+        self._register(job_id)
+        done = threading.Event()
+        beat = threading.Thread(target=self._heartbeat, args=(ctx, done), daemon=True)
+        beat.start()
+        status, error, result = JobStatus.succeeded, None, None
+        try:
+            with self.db.session() as s:
+                job = service.get_job(s, job_id)
+            result = RUNNERS[job.kind](ctx, job)
+        except Cancelled:
+            status = JobStatus.cancelled
+        except LeaseLost:
+            log.warning("job %s: lease lost, leaving it to its new worker", job_id)
+            done.set()
+            return JobStatus.running
+        except FlatcellError as exc:
+            status, error = JobStatus.failed, exc.message
+        except Exception as exc:  # noqa: BLE001 - recorded on the job, the worker carries on
+            status, error = JobStatus.failed, f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"
+        finally:
+            done.set()
+            beat.join(timeout=5)
+        with self.db.session(write=True) as s:
+            service.finish(s, job_id, self.id, status, error=error, result=result)
+        self._register(None)
+        log.info("job %s %s", job_id, status.value)
+        return status
