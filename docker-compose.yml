@@ -1,4 +1,5 @@
-# flatcell on one machine: the API on :8000 with its SQLite database and images on a volume.
+# flatcell on one machine: the API on :8000 and a worker (simulated cell), sharing one data
+# volume (SQLite database, images, simulator states). Scale workers: --scale worker=2.
 # `docker compose --profile postgres up` runs it on PostgreSQL instead (set the URL below).
 name: flatcell
 
@@ -21,6 +22,20 @@ services:
       interval: 10s
       timeout: 3s
       retries: 5
+    restart: unless-stopped
+
+  worker:
+    image: flatcell:latest
+    command: ["flatcell", "worker"]
+    environment:
+      FLATCELL_DATA_DIR: /data
+      MUJOCO_GL: egl
+      # FLATCELL_DATABASE_URL: postgresql+psycopg://flatcell:flatcell@postgres/flatcell
+    volumes:
+      - flatcell-data:/data
+    depends_on:
+      api:
+        condition: service_healthy  # the API has migrated the database
     restart: unless-stopped
 
   postgres:

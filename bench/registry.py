@@ -24,7 +24,14 @@ def _sim(quick: bool) -> dict[str, Any]:
     return run(quick=quick)
 
 
+def _queue(quick: bool) -> dict[str, Any]:
+    from bench.queue import run
+
+    return run(quick=quick)
+
+
 BENCHES: dict[str, Callable[[bool], dict[str, Any]]] = {
+    "queue": _queue,
     "annotate": _annotate,
     "task": _task,
     "sim": _sim,

@@ -27,3 +27,7 @@ def test_compose_api_uses_the_data_volume_and_health_endpoint() -> None:
     assert api["environment"]["FLATCELL_DATA_DIR"] == "/data"
     assert "/api/health" in " ".join(api["healthcheck"]["test"])
     assert (ROOT / "Dockerfile").exists()
+    worker = compose["services"]["worker"]
+    assert worker["command"] == ["flatcell", "worker"]
+    assert "flatcell-data:/data" in worker["volumes"]  # the same volume as the API
+    assert worker["depends_on"]["api"]["condition"] == "service_healthy"
