@@ -9,7 +9,7 @@ FE_SRC   := $(wildcard frontend/src/*.ts frontend/src/*.css) frontend/index.html
 
 export MUJOCO_GL ?= egl
 
-.PHONY: setup run test test-py test-fe browser migrate build clean
+.PHONY: setup run test test-py test-fe browser postgres migrate build clean
 
 setup: $(PY_STAMP) $(FE_BUILD)
 
@@ -45,10 +45,16 @@ browser:
 	@command -v chromium >/dev/null || { apt-get update -qq && \
 		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
 
+# Debian's PostgreSQL server binaries for the tests that run on a real PostgreSQL (the tests
+# start their own throwaway server on 127.0.0.1; no system service is used).
+postgres:
+	@ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || { apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null; }
+
 test-fe: $(FE_STAMP)
 	cd frontend && npm test --silent
 
-test-py: setup browser
+test-py: setup browser postgres
 	$(BIN)/pytest
 
 test: test-fe test-py

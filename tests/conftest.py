@@ -81,3 +81,20 @@ def as_role(server: str, keys: Keys) -> Iterator[dict[str, httpx.Client]]:
     yield clients
     for c in clients.values():
         c.close()
+
+
+@pytest.fixture(scope="session")
+def postgres_url() -> Iterator[str]:
+    """A real PostgreSQL server for this test session (on 127.0.0.1, a free port)."""
+    import tempfile
+
+    from tests.postgres import postgres_server
+
+    # Not under pytest's tmp: its folders are private to root, and the server runs as postgres.
+    root = Path(tempfile.mkdtemp(prefix="flatcell-pg-"))
+    root.chmod(0o755)
+    try:
+        with postgres_server(root) as url:
+            yield url
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
