@@ -97,6 +97,9 @@ class Worker:
                     if renew:
                         ours, cancel = service.heartbeat(s, ctx.job_id, self.id,
                                                          lease_s=self.lease_s)
+                        row = s.get(WorkerRow, self.id)
+                        if row is not None:
+                            row.heartbeat_at = utcnow()
                         last_renew = time.monotonic()
                     else:
                         job = service.get_job(s, ctx.job_id)
