@@ -5,8 +5,10 @@ from __future__ import annotations
 import json
 import os
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
@@ -14,6 +16,9 @@ from rich.markup import escape
 from rich.progress import track
 
 from flatcell.config import get_settings
+
+if TYPE_CHECKING:
+    from sqlalchemy.orm import Session
 
 app = typer.Typer(help="flatcell: dual-arm fabric flattening.", no_args_is_help=True)
 db_app = typer.Typer(help="Database migrations.", no_args_is_help=True)
@@ -36,6 +41,21 @@ def _database():  # type: ignore[no-untyped-def]
     from flatcell.db.session import Database
 
     return Database(get_settings())
+
+
+@contextmanager
+def _session(*, write: bool = False) -> Iterator[Session]:
+    """A database session for one command; a refusal becomes a clear error and exit code 2."""
+    from flatcell.errors import FlatcellError
+
+    db = _database()
+    try:
+        with db.session(write=write) as session:
+            yield session
+    except FlatcellError as exc:
+        _fail(exc.message)
+    finally:
+        db.dispose()
 
 
 @app.command()
@@ -138,8 +158,7 @@ def export_dataset(
     settings = get_settings()
     sources = (AnnotationSource.human, AnnotationSource.oracle) if include_oracle \
         else (AnnotationSource.human,)
-    db = _database()
-    with db.session() as session:
+    with _session() as session:
         anns = exportable(session, sources=sources)
         n = len(anns)
         if fmt in {"npz", "both"}:
@@ -147,7 +166,6 @@ def export_dataset(
         if fmt in {"coco", "both"}:
             out.mkdir(parents=True, exist_ok=True)
             (out / "coco_keypoints.json").write_text(json.dumps(coco_keypoints(anns, settings)))
-    db.dispose()
     err.print(f"{n} labels exported to {out}")
 
 
@@ -155,16 +173,9 @@ def export_dataset(
 def keys_create(name: str, role: str) -> None:
     """Create a key for NAME with ROLE (demonstrator, supervisor, client, admin); prints it once."""
     from flatcell.auth import create_key
-    from flatcell.errors import FlatcellError
 
-    db = _database()
-    try:
-        with db.session(write=True) as session:
-            _, key = create_key(session, name, role)
-    except FlatcellError as exc:
-        _fail(exc.message)
-    finally:
-        db.dispose()
+    with _session(write=True) as session:
+        _, key = create_key(session, name, role)
     typer.echo(key)
 
 
@@ -175,27 +186,18 @@ def keys_list() -> None:
 
     from flatcell.db.models import ApiKey
 
-    db = _database()
-    with db.session() as session:
+    with _session() as session:
         for k in session.scalars(select(ApiKey).order_by(ApiKey.id)):
             state = "revoked" if k.revoked_at else "live"
             typer.echo(f"{k.prefix}  {k.annotator.name:<24} {k.annotator.role.value:<13} {state}")
-    db.dispose()
 
 
 @keys_app.command("revoke")
 def keys_revoke(prefix: str) -> None:
     from flatcell.auth import revoke_key
-    from flatcell.errors import FlatcellError
 
-    db = _database()
-    try:
-        with db.session(write=True) as session:
-            revoke_key(session, prefix)
-    except FlatcellError as exc:
-        _fail(exc.message)
-    finally:
-        db.dispose()
+    with _session(write=True) as session:
+        revoke_key(session, prefix)
 
 
 @app.command()
@@ -351,19 +353,11 @@ def jobs_submit(
     follow: Annotated[bool, typer.Option(help="show a progress bar until it ends")] = True,
 ) -> None:
     """Queue a job (e.g. `flatcell jobs submit flatten -p policy=random -p trials=5`)."""
-    from flatcell.errors import FlatcellError
     from flatcell.jobs.service import create_job
 
     params = dict(_parse_param(p) for p in param or [])
-    db = _database()
-    try:
-        with db.session(write=True) as s:
-            job, _ = create_job(s, kind, params, created_by=None)
-            job_id = job.id
-    except FlatcellError as exc:
-        _fail(exc.message)
-    finally:
-        db.dispose()
+    with _session(write=True) as s:
+        job_id = create_job(s, kind, params, created_by=None)[0].id
     typer.echo(job_id)
     if follow:
         _follow(job_id)
@@ -401,43 +395,27 @@ def jobs_list(limit: int = 20) -> None:
 
     from flatcell.db.models import Job
 
-    db = _database()
-    with db.session() as s:
+    with _session() as s:
         for j in s.scalars(select(Job).order_by(Job.id.desc()).limit(limit)):
             typer.echo(f"{j.id:>5}  {j.kind:<12} {j.status.value:<10} "
                        f"{j.progress_done}/{j.progress_total}  {j.created_at:%Y-%m-%d %H:%M:%S}")
-    db.dispose()
 
 
 @jobs_app.command("show")
 def jobs_show(job_id: int) -> None:
     from backend.api.schemas import JobPublic
-    from flatcell.errors import FlatcellError
     from flatcell.jobs.service import get_job
 
-    db = _database()
-    try:
-        with db.session() as s:
-            typer.echo(JobPublic.model_validate(get_job(s, job_id)).model_dump_json(indent=1))
-    except FlatcellError as exc:
-        _fail(exc.message)
-    finally:
-        db.dispose()
+    with _session() as s:
+        typer.echo(JobPublic.model_validate(get_job(s, job_id)).model_dump_json(indent=1))
 
 
 @jobs_app.command("cancel")
 def jobs_cancel(job_id: int) -> None:
-    from flatcell.errors import FlatcellError
     from flatcell.jobs.service import cancel_job
 
-    db = _database()
-    try:
-        with db.session(write=True) as s:
-            cancel_job(s, job_id)
-    except FlatcellError as exc:
-        _fail(exc.message)
-    finally:
-        db.dispose()
+    with _session(write=True) as s:
+        cancel_job(s, job_id)
     err.print(f"job {job_id}: cancel requested")
 
 

@@ -79,3 +79,18 @@ def test_unknown_bench_and_format(settings: Settings, tmp_path: Path) -> None:
 def test_setup_commands_are_repeatable(settings: Settings, cmd: list[str]) -> None:
     run(settings, *cmd)
     run(settings, *cmd)
+
+
+def test_jobs_commands(settings: Settings) -> None:
+    bad = run(settings, "jobs", "submit", "flatten", "-p", "policy=nope", "-p", "trials=1", ok=False)
+    assert bad.returncode == 2 and "unknown policy 'nope'" in bad.stderr
+    job_id = run(settings, "jobs", "submit", "generate", "-p", "count=2", "--no-follow").stdout.strip()
+    assert job_id == "1"
+    assert "generate     queued" in run(settings, "jobs", "list").stdout
+    run(settings, "jobs", "cancel", job_id)
+    shown = json.loads(run(settings, "jobs", "show", job_id).stdout)
+    assert shown["status"] == "cancelled" and shown["params"]["count"] == 2
+    again = run(settings, "jobs", "cancel", job_id, ok=False)
+    assert again.returncode == 2 and "already cancelled" in again.stderr
+    missing = run(settings, "jobs", "show", "99", ok=False)
+    assert missing.returncode == 2 and "job 99 does not exist" in missing.stderr
