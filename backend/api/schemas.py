@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Generic, TypeVar
+from typing import Annotated, Generic, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer
 
 from flatcell.db.models import AnnotationKind, AnnotationSource, JobStatus, Review, Role, Side
 
 T = TypeVar("T")
+
+# The database stores naive UTC; the API says so: timestamps go out with an explicit offset.
+UTCDatetime = Annotated[
+    dt.datetime,
+    PlainSerializer(lambda d: (d if d.tzinfo else d.replace(tzinfo=dt.UTC)).isoformat(),
+                    return_type=str),
+]
 
 
 class ListOf(BaseModel, Generic[T]):
@@ -46,7 +53,7 @@ class ImagePublic(ORM):
     full_area_px: int
     centroid_x: float
     centroid_y: float
-    created_at: dt.datetime
+    created_at: UTCDatetime
     png_url: str = ""
 
 
@@ -62,7 +69,7 @@ class Task(BaseModel):
     """One leased image to label."""
 
     lease_token: str
-    lease_expires_at: dt.datetime
+    lease_expires_at: UTCDatetime
     image: ImageWithCandidates
 
 
@@ -109,8 +116,8 @@ class AnnotationPublic(ORM):
     right: CandidatePublic | None
     skip_reason: str | None
     lead_time_s: float | None
-    created_at: dt.datetime
-    undone_at: dt.datetime | None
+    created_at: UTCDatetime
+    undone_at: UTCDatetime | None
     review: Review
     review_note: str | None
 
@@ -160,9 +167,9 @@ class JobPublic(ORM):
     attempts: int
     cancel_requested: bool
     worker_id: str | None
-    created_at: dt.datetime
-    started_at: dt.datetime | None
-    finished_at: dt.datetime | None
+    created_at: UTCDatetime
+    started_at: UTCDatetime | None
+    finished_at: UTCDatetime | None
     result: dict | None
 
 
@@ -220,13 +227,13 @@ class EvaluationPublic(ORM):
     min_operations: int
     max_operations: int
     max_ops: int
-    created_at: dt.datetime
+    created_at: UTCDatetime
 
 
 class WorkerPublic(ORM):
     id: str
     host: str
     pid: int
-    heartbeat_at: dt.datetime
+    heartbeat_at: UTCDatetime
     job_id: int | None
     viewer_url: str | None

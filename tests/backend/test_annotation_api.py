@@ -215,3 +215,11 @@ def test_listing_and_review(as_role: dict[str, httpx.Client]) -> None:
 def test_next_rejects_bad_bodies(as_role: dict[str, httpx.Client], payload: dict) -> None:
     r = as_role["demonstrator"].post("/api/annotation/next", json=payload)
     assert r.status_code == 422 and "exclude" in r.json()["detail"]
+
+
+def test_timestamps_carry_their_utc_offset(as_role: dict[str, httpx.Client]) -> None:
+    seed(as_role["supervisor"], 1)
+    task = nxt(as_role["demonstrator"])["task"]
+    expires = dt.datetime.fromisoformat(task["lease_expires_at"])
+    assert expires.utcoffset() == dt.timedelta(0)
+    assert expires > dt.datetime.now(dt.UTC)
