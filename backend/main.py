@@ -13,7 +13,16 @@ from fastapi.staticfiles import StaticFiles
 
 from backend.api.caches import KEY_TTL_S, LRU
 from backend.api.schemas import CandidatePublic
-from backend.api.routes import admin, annotation, annotations, export, images, jobs, system
+from backend.api.routes import (
+    admin,
+    annotation,
+    annotations,
+    export,
+    images,
+    jobs,
+    policies,
+    system,
+)
 from flatcell import __version__
 from flatcell.config import Settings, get_settings
 from flatcell.db.models import Annotator
@@ -59,7 +68,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                             status_code=422)
 
     api = APIRouter(prefix="/api")
-    for module in (system, images, annotation, annotations, export, jobs, admin):
+    for module in (system, images, annotation, annotations, export, jobs, policies, admin):
         api.include_router(module.router)
     app.include_router(api)
 

@@ -30,7 +30,14 @@ def _queue(quick: bool) -> dict[str, Any]:
     return run(quick=quick)
 
 
+def _policy(quick: bool) -> dict[str, Any]:
+    from bench.policy import run
+
+    return run(quick=quick)
+
+
 BENCHES: dict[str, Callable[[bool], dict[str, Any]]] = {
+    "policy": _policy,
     "queue": _queue,
     "annotate": _annotate,
     "task": _task,

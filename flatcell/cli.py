@@ -420,6 +420,46 @@ def jobs_cancel(job_id: int) -> None:
 
 
 @app.command()
+def train(
+    name: Annotated[str, typer.Option(help="policy name; versions count up")] = "pa",
+    image_size: Annotated[int, typer.Option(help="training resolution (paper: 256)")] = 128,
+    pn_epochs: Annotated[int, typer.Option(help="paper: 200")] = 40,
+    an_epochs: Annotated[int, typer.Option(help="paper: 150")] = 40,
+    proj_from_epoch: Annotated[int, typer.Option(help="L_proj joins the MSE here")] = 31,
+    projection: Annotated[bool, typer.Option(help="use the projection loss")] = True,
+    sources: Annotated[str, typer.Option(help="human, oracle or human,oracle")] = "human,oracle",
+    max_samples: Annotated[int | None, typer.Option()] = None,
+    device: Annotated[str, typer.Option(help="cpu or cuda")] = "cpu",
+    seed: int = 0,
+) -> None:
+    """Imitation learning of PN and AN here and now (a `train` job run in this process)."""
+    import threading
+
+    from flatcell.jobs.service import claim, create_job
+    from worker.runner import Worker
+
+    params = {"name": name, "image_size": image_size, "pn_epochs": pn_epochs,
+              "an_epochs": an_epochs, "proj_from_epoch": proj_from_epoch,
+              "use_projection": projection, "sources": sources.split(","),
+              "max_samples": max_samples, "device": device, "seed": seed}
+    with _session(write=True) as s:
+        job_id = create_job(s, "train", params, created_by=None)[0].id
+    w = Worker(get_settings(), worker_id=f"cli-train-{os.getpid()}")
+    with w.db.session(write=True) as s:
+        claim(s, w.id, lease_s=w.lease_s, job_id=job_id)
+    runner = threading.Thread(target=w.run_job, args=(job_id,), daemon=True)
+    runner.start()
+    try:
+        _follow(job_id)
+    finally:
+        runner.join(timeout=30)
+    with _session() as s:
+        from flatcell.jobs.service import get_job
+
+        typer.echo(json.dumps(get_job(s, job_id).result))
+
+
+@app.command()
 def bench(
     name: str,
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,

@@ -17,6 +17,9 @@ from flatcell.cell import SUCCESS_COVERAGE, Action, reward
 from flatcell.db.models import Step, Trial, utcnow
 from flatcell.images import encode_png
 from flatcell.perception import Perception, perceive
+from flatcell.errors import InvalidInput
+from flatcell.jobs.params import LEARNED_PREFIX
+from flatcell.jobs.service import learned_policy
 from flatcell.policies import Policy, make_policy
 from worker.context import JobContext, LeaseLost
 
@@ -34,6 +37,15 @@ class TrialSpec:
 
 
 def policy_for(ctx: JobContext, name: str) -> Policy:
+    if name.startswith(LEARNED_PREFIX):
+        from flatcell.policies.learned import LearnedPolicy
+
+        with ctx.db.session() as s:
+            row = learned_policy(s, name)
+        if row is None:
+            raise InvalidInput(f"unknown policy {name!r}")
+        return LearnedPolicy(ctx.settings.data_dir / row.checkpoint, name=row.policy_name,
+                             version=str(row.version))
     if name == "oracle":  # it sees the grid the labelling page shows
         return make_policy(name, cell=ctx.cell(), spacing_px=ctx.settings.candidate_spacing_px,
                            band_px=ctx.settings.center_band_px)

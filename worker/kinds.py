@@ -118,7 +118,14 @@ def run_evaluate(ctx: JobContext, job: Job) -> dict:
     return {"rows": rows}
 
 
+def _train(ctx: JobContext, job: Job) -> dict:
+    from worker.training import run_train  # torch loads only for training jobs
+
+    return run_train(ctx, job)
+
+
 RUNNERS = {
+    "train": _train,
     "generate": run_generate,
     "label-oracle": lambda ctx, job: run_generate(ctx, job, label=True),
     "flatten": run_flatten,

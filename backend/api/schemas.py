@@ -237,3 +237,20 @@ class WorkerPublic(ORM):
     heartbeat_at: UTCDatetime
     job_id: int | None
     viewer_url: str | None
+
+
+class PolicyPublic(BaseModel):
+    name: str
+    version: str
+    kind: str  # builtin or learned
+    checkpoint: str | None = None
+    config: dict | None = None
+    summary: dict | None = None
+    created_at: UTCDatetime | None = None
+
+
+class MetricPoint(BaseModel):
+    network: str
+    name: str
+    epoch: int
+    value: float

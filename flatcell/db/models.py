@@ -352,3 +352,38 @@ class EvaluationRow(Base):
     max_operations: Mapped[int] = mapped_column(Integer)
     max_ops: Mapped[int] = mapped_column(Integer)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
+
+
+class PolicyVersion(Base):
+    """A learned checkpoint registered as a policy: `learned/<name>@<version>`."""
+
+    __tablename__ = "policy_versions"
+    __table_args__ = (UniqueConstraint("name", "version"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(64))
+    version: Mapped[int] = mapped_column(Integer)
+    checkpoint: Mapped[str] = mapped_column(String(255))  # relative to the data directory
+    config: Mapped[dict] = mapped_column(JSON)
+    summary: Mapped[dict | None] = mapped_column(JSON)  # final metrics, timings, dataset
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id", ondelete="SET NULL"))
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
+
+    @property
+    def policy_name(self) -> str:
+        return f"learned/{self.name}@{self.version}"
+
+
+class TrainingMetric(Base):
+    """One point of a training curve: a network's named metric at an epoch."""
+
+    __tablename__ = "training_metrics"
+    __table_args__ = (UniqueConstraint("policy_id", "network", "name", "epoch"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    policy_id: Mapped[int] = mapped_column(ForeignKey("policy_versions.id", ondelete="CASCADE"),
+                                           index=True)
+    network: Mapped[str] = mapped_column(String(16))  # pn, an (later: critic)
+    name: Mapped[str] = mapped_column(String(32))  # train_loss, val_loss, val_outside, …
+    epoch: Mapped[int] = mapped_column(Integer)
+    value: Mapped[float] = mapped_column(Float)

@@ -17,10 +17,18 @@ class _Params(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+LEARNED_PREFIX = "learned/"
+
+
 def _known_policy(name: str) -> str:
-    if name not in POLICIES:
-        raise ValueError(f"unknown policy {name!r}; choose from {sorted(POLICIES)}")
-    return name
+    """Built-ins by name; learned checkpoints as learned/NAME@VERSION (checked against the
+    database when the job is created)."""
+    if name in POLICIES:
+        return name
+    if name.startswith(LEARNED_PREFIX) and "@" in name:
+        return name
+    raise ValueError(f"unknown policy {name!r}; choose from {sorted(POLICIES)} "
+                     f"or a trained learned/NAME@VERSION")
 
 
 class Fault(_Params):
@@ -90,7 +98,35 @@ class EvaluateParams(_Params):
         return v
 
 
+class TrainParams(_Params):
+    """Imitation learning of PN then AN from labelled images; registers a policy version."""
+
+    name: str = Field("pa", min_length=1, max_length=48, pattern=r"^[A-Za-z0-9_-]+$")
+    sources: list[Literal["human", "oracle"]] = Field(default_factory=lambda: ["human", "oracle"],
+                                                      min_length=1)
+    image_size: int = Field(128, ge=32, le=512)
+    pn_width: int = Field(16, ge=2, le=128)
+    pn_epochs: int = Field(40, ge=1, le=1000)
+    an_epochs: int = Field(40, ge=1, le=1000)
+    proj_from_epoch: int = Field(31, ge=1)
+    use_projection: bool = True
+    fusion: Literal["attention", "gating"] = "attention"
+    pn_batch: int = Field(64, ge=1, le=1024)
+    an_batch: int = Field(32, ge=1, le=1024)
+    max_samples: int | None = Field(None, ge=2)
+    seed: int = 0
+    device: Literal["cpu", "cuda"] = "cpu"
+
+    @field_validator("image_size")
+    @classmethod
+    def _pow2(cls, v: int) -> int:
+        if v % 16:
+            raise ValueError("image_size must be a multiple of 16 (four 2× poolings)")
+        return v
+
+
 KINDS: dict[str, type[_Params]] = {
+    "train": TrainParams,
     "generate": GenerateParams,
     "flatten": FlattenParams,
     "collect": CollectParams,

@@ -15,9 +15,9 @@ from sqlalchemy import func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from flatcell.db.models import Annotator, Job, JobRun, JobStatus, utcnow
+from flatcell.db.models import Annotator, Job, JobRun, JobStatus, PolicyVersion, utcnow
 from flatcell.errors import Conflict, InvalidInput, NotFound
-from flatcell.jobs.params import validate_params
+from flatcell.jobs.params import LEARNED_PREFIX, validate_params
 
 
 def request_hash(kind: str, params: dict) -> str:
@@ -30,6 +30,8 @@ def total_units(kind: str, params: dict) -> int:
         return int(params["count"])
     if kind == "evaluate":
         return len(params["policies"]) * len(params["fabrics"]) * int(params.get("seeds") or 0)
+    if kind == "train":
+        return int(params["pn_epochs"]) + int(params["an_epochs"])
     return int(params["trials"])
 
 
@@ -37,6 +39,10 @@ def create_job(session: Session, kind: str, params: dict, *, created_by: Annotat
                idempotency_key: str | None = None, priority: int = 0) -> tuple[Job, bool]:
     """Validate and queue a job. The same Idempotency-Key and body give the same job back."""
     clean = validate_params(kind, params)
+    for name in [clean.get("policy"), *clean.get("policies", [])]:
+        if name and name.startswith(LEARNED_PREFIX) and learned_policy(session, name) is None:
+            raise InvalidInput(f"unknown policy {name!r}: no trained checkpoint of that name "
+                               f"and version")
     digest = request_hash(kind, clean)
     if idempotency_key is not None:
         if not 1 <= len(idempotency_key) <= 128:
@@ -82,7 +88,7 @@ def cancel_job(session: Session, job_id: int) -> Job:
 
 
 def claim(session: Session, worker_id: str, *, lease_s: float,
-          kinds: tuple[str, ...] | None = None) -> Job | None:
+          kinds: tuple[str, ...] | None = None, job_id: int | None = None) -> Job | None:
     """Take the oldest queued job, or one whose worker's lease ran out; None if there is none."""
     now = utcnow()
     query = (
@@ -96,6 +102,8 @@ def claim(session: Session, worker_id: str, *, lease_s: float,
     )
     if kinds:
         query = query.where(Job.kind.in_(kinds))
+    if job_id is not None:
+        query = query.where(Job.id == job_id)
     job = session.scalar(query)
     if job is None:
         return None
@@ -152,3 +160,12 @@ def count_jobs(session: Session, status: JobStatus | None = None) -> int:
     if status is not None:
         q = q.where(Job.status == status)
     return int(session.scalar(q) or 0)
+
+
+def learned_policy(session: Session, name: str) -> PolicyVersion | None:
+    """The registered checkpoint behind learned/NAME@VERSION, or None."""
+    base, _, version = name.removeprefix(LEARNED_PREFIX).partition("@")
+    if not version.isdigit():
+        return None
+    return session.scalar(select(PolicyVersion).where(PolicyVersion.name == base,
+                                                      PolicyVersion.version == int(version)))

@@ -14,7 +14,8 @@ from flatcell.db.session import Database
 from flatcell.config import Settings
 
 TABLES = {"fabric_types", "annotators", "api_keys", "images", "candidates", "annotations",
-          "jobs", "job_runs", "workers", "trials", "steps", "seed_lists", "evaluation_rows"}
+          "jobs", "job_runs", "workers", "trials", "steps", "seed_lists", "evaluation_rows",
+          "policy_versions", "training_metrics"}
 
 
 def tables(url: str) -> set[str]:

@@ -1,0 +1,41 @@
+"""Policies: the built-ins and the learned checkpoints, with their training curves."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from sqlalchemy import select
+
+from backend.api.deps import JobClient, ReadSession
+from backend.api.schemas import ListOf, MetricPoint, PolicyPublic
+from flatcell.db.models import PolicyVersion, TrainingMetric
+from flatcell.errors import NotFound
+from flatcell.jobs.service import learned_policy
+from flatcell.policies import POLICIES
+
+router = APIRouter(prefix="/policies", tags=["policies"])
+BUILTIN_VERSIONS = {"random": "1", "wrinkle": "1", "oracle": "1"}
+
+
+@router.get("", response_model=ListOf[PolicyPublic])
+def list_policies(session: ReadSession, _: JobClient) -> object:
+    out = [PolicyPublic(name=n, version=BUILTIN_VERSIONS.get(n, "1"), kind="builtin")
+           for n in sorted(POLICIES)]
+    for row in session.scalars(select(PolicyVersion).order_by(PolicyVersion.id)):
+        out.append(PolicyPublic(name=row.policy_name, version=str(row.version), kind="learned",
+                                checkpoint=row.checkpoint, config=row.config,
+                                summary=row.summary, created_at=row.created_at))
+    return ListOf[PolicyPublic](data=out, count=len(out))
+
+
+@router.get("/{name:path}/metrics", response_model=ListOf[MetricPoint])
+def policy_metrics(session: ReadSession, _: JobClient, name: str) -> object:
+    """Per-epoch training curves of a learned policy (learned/NAME@VERSION)."""
+    row = learned_policy(session, name)
+    if row is None:
+        raise NotFound(f"no learned policy {name!r}")
+    points = session.scalars(select(TrainingMetric).where(TrainingMetric.policy_id == row.id)
+                             .order_by(TrainingMetric.network, TrainingMetric.name,
+                                       TrainingMetric.epoch))
+    data = [MetricPoint(network=p.network, name=p.name, epoch=p.epoch, value=p.value)
+            for p in points]
+    return ListOf[MetricPoint](data=data, count=len(data))

@@ -1,0 +1,63 @@
+"""The `train` job: labelled images → PN and AN → a checkpoint registered as a policy version."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+from sqlalchemy import func, select
+
+from flatcell.db.models import AnnotationSource, Job, PolicyVersion, TrainingMetric
+from flatcell.errors import InvalidInput
+from flatcell.export import exportable, samples
+from flatcell.jobs.service import set_progress
+from flatcell.learning.data import split, to_arrays
+from flatcell.learning.train import TrainConfig, save_checkpoint, train_both
+from worker.context import JobContext
+
+
+def run_train(ctx: JobContext, job: Job) -> dict:
+    p = job.params
+    cfg = TrainConfig(image_size=p["image_size"], pn_width=p["pn_width"],
+                      pn_epochs=p["pn_epochs"], an_epochs=p["an_epochs"],
+                      proj_from_epoch=p["proj_from_epoch"], use_projection=p["use_projection"],
+                      fusion=p["fusion"], pn_batch=p["pn_batch"], an_batch=p["an_batch"],
+                      seed=p["seed"], device=p["device"])
+    with ctx.db.session() as s:
+        anns = exportable(s, sources=tuple(AnnotationSource(x) for x in p["sources"]))
+        if p["max_samples"]:
+            anns = anns[: p["max_samples"]]
+        if len(anns) < 2:
+            raise InvalidInput(f"only {len(anns)} labelled images from {p['sources']}; "
+                               f"label more (or run a label-oracle job) first")
+        data = to_arrays(list(samples(anns, ctx.store, ctx.settings)), cfg.image_size,
+                         ctx.settings.grasp_radius_px)
+    train, val = split(data, cfg.val_fraction, cfg.seed)
+    done = 0
+
+    def progress(net: str, epoch: int, total: int, metrics: dict[str, float]) -> None:
+        nonlocal done
+        ctx.check()
+        done += 1
+        with ctx.db.session(write=True) as s:
+            set_progress(s, job.id, done)
+
+    trained = train_both(train, val, cfg, progress)
+    with ctx.db.session(write=True) as s:
+        version = (s.scalar(select(func.max(PolicyVersion.version))
+                            .where(PolicyVersion.name == p["name"])) or 0) + 1
+        rel = f"checkpoints/{p['name']}-v{version}.pt"
+        save_checkpoint(ctx.settings.data_dir / rel, trained, cfg)
+        an = trained.curves["an"]
+        summary = {"samples": trained.samples, "seconds": trained.seconds,
+                   "val_mse": an["val_mse"][-1], "val_outside": an["val_outside"][-1],
+                   "pn_val_loss": trained.curves["pn"]["val_loss"][-1]}
+        row = PolicyVersion(name=p["name"], version=version, checkpoint=rel,
+                            config=asdict(cfg), summary=summary, job_id=job.id)
+        s.add(row)
+        s.flush()
+        for net, curve in trained.curves.items():
+            for metric, values in curve.items():
+                s.add_all(TrainingMetric(policy_id=row.id, network=net, name=metric,
+                                         epoch=i + 1, value=float(v))
+                          for i, v in enumerate(values))
+        return {"policy": row.policy_name, **summary}
