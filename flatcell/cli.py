@@ -429,6 +429,8 @@ def train(
     projection: Annotated[bool, typer.Option(help="use the projection loss")] = True,
     sources: Annotated[str, typer.Option(help="human, oracle or human,oracle")] = "human,oracle",
     max_samples: Annotated[int | None, typer.Option()] = None,
+    pn_from: Annotated[str | None, typer.Option(help="reuse learned/NAME@V's PN")] = None,
+    pn_width: Annotated[int, typer.Option(help="PN base width (authors: 16)")] = 16,
     device: Annotated[str, typer.Option(help="cpu or cuda")] = "cpu",
     seed: int = 0,
 ) -> None:
@@ -441,11 +443,11 @@ def train(
     params = {"name": name, "image_size": image_size, "pn_epochs": pn_epochs,
               "an_epochs": an_epochs, "proj_from_epoch": proj_from_epoch,
               "use_projection": projection, "sources": sources.split(","),
-              "max_samples": max_samples, "device": device, "seed": seed}
-    with _session(write=True) as s:
-        job_id = create_job(s, "train", params, created_by=None)[0].id
+              "max_samples": max_samples, "device": device, "seed": seed,
+              "pn_from": pn_from, "pn_width": pn_width}
     w = Worker(get_settings(), worker_id=f"cli-train-{os.getpid()}")
-    with w.db.session(write=True) as s:
+    with _session(write=True) as s:  # created and claimed at once: no worker can take it
+        job_id = create_job(s, "train", params, created_by=None)[0].id
         claim(s, w.id, lease_s=w.lease_s, job_id=job_id)
     runner = threading.Thread(target=w.run_job, args=(job_id,), daemon=True)
     runner.start()

@@ -9,9 +9,9 @@ from sqlalchemy import func, select
 from flatcell.db.models import AnnotationSource, Job, PolicyVersion, TrainingMetric
 from flatcell.errors import InvalidInput
 from flatcell.export import exportable, samples
-from flatcell.jobs.service import set_progress
+from flatcell.jobs.service import learned_policy, set_progress
 from flatcell.learning.data import split, to_arrays
-from flatcell.learning.train import TrainConfig, save_checkpoint, train_both
+from flatcell.learning.train import TrainConfig, load_checkpoint, save_checkpoint, train_both
 from worker.context import JobContext
 
 
@@ -32,6 +32,17 @@ def run_train(ctx: JobContext, job: Job) -> dict:
         data = to_arrays(list(samples(anns, ctx.store, ctx.settings)), cfg.image_size,
                          ctx.settings.grasp_radius_px)
     train, val = split(data, cfg.val_fraction, cfg.seed)
+    pn = None
+    if p["pn_from"]:
+        with ctx.db.session() as s:
+            row = learned_policy(s, p["pn_from"])
+        if row is None:
+            raise InvalidInput(f"pn_from: no learned policy {p['pn_from']!r}")
+        pn, _, pn_cfg = load_checkpoint(ctx.settings.data_dir / row.checkpoint)
+        if (pn_cfg.image_size, pn_cfg.pn_width) != (cfg.image_size, cfg.pn_width):
+            raise InvalidInput("pn_from: that PN was trained at another image size or width")
+        with ctx.db.session(write=True) as s:
+            set_progress(s, job.id, 0, cfg.an_epochs)
     done = 0
 
     def progress(net: str, epoch: int, total: int, metrics: dict[str, float]) -> None:
@@ -41,16 +52,17 @@ def run_train(ctx: JobContext, job: Job) -> dict:
         with ctx.db.session(write=True) as s:
             set_progress(s, job.id, done)
 
-    trained = train_both(train, val, cfg, progress)
+    trained = train_both(train, val, cfg, progress, pn=pn)
     with ctx.db.session(write=True) as s:
         version = (s.scalar(select(func.max(PolicyVersion.version))
                             .where(PolicyVersion.name == p["name"])) or 0) + 1
         rel = f"checkpoints/{p['name']}-v{version}.pt"
         save_checkpoint(ctx.settings.data_dir / rel, trained, cfg)
         an = trained.curves["an"]
+        pn_val = trained.curves["pn"]["val_loss"]
         summary = {"samples": trained.samples, "seconds": trained.seconds,
                    "val_mse": an["val_mse"][-1], "val_outside": an["val_outside"][-1],
-                   "pn_val_loss": trained.curves["pn"]["val_loss"][-1]}
+                   "pn_val_loss": pn_val[-1] if pn_val else None, "pn_from": p["pn_from"]}
         row = PolicyVersion(name=p["name"], version=version, checkpoint=rel,
                             config=asdict(cfg), summary=summary, job_id=job.id)
         s.add(row)

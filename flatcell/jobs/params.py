@@ -114,6 +114,8 @@ class TrainParams(_Params):
     pn_batch: int = Field(64, ge=1, le=1024)
     an_batch: int = Field(32, ge=1, le=1024)
     max_samples: int | None = Field(None, ge=2)
+    pn_from: str | None = Field(None, description="reuse the PN of learned/NAME@VERSION "
+                                "(same data and seed: an AN-only ablation)")
     seed: int = 0
     device: Literal["cpu", "cuda"] = "cpu"
 

@@ -160,10 +160,14 @@ class Trained:
 
 
 def train_both(train: Arrays, val: Arrays, cfg: TrainConfig,
-               progress: Progress | None = None) -> Trained:
+               progress: Progress | None = None, pn: ProposalNet | None = None) -> Trained:
+    """PN then AN; a given ``pn`` is used as it is (only the AN trains)."""
     torch.set_num_threads(cfg.threads)
     t0 = time.perf_counter()
-    pn, pn_curve = train_pn(train, val, cfg, progress)
+    if pn is None:
+        pn, pn_curve = train_pn(train, val, cfg, progress)
+    else:
+        pn_curve = {"train_loss": [], "val_loss": []}
     t1 = time.perf_counter()
     an, an_curve = train_an(train, val, pn, cfg, progress)
     t2 = time.perf_counter()

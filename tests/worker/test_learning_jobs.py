@@ -54,6 +54,14 @@ def test_label_train_register_and_act(settings: Settings, db: Database, as_role)
 
     run_job(settings, db, "flatten", {"policy": "learned/tiny@1", "trials": 1, "max_ops": 1,
                                       "seed_start": 901})
+    # The ablation: the same PN, an AN without the projection loss.
+    run_job(settings, db, "train", {"name": "tiny", "image_size": 32, "pn_width": 4,
+                                    "pn_epochs": 1, "an_epochs": 2, "use_projection": False,
+                                    "sources": ["oracle"], "pn_from": "learned/tiny@1"})
+    with db.session() as s:
+        second = s.scalar(select(PolicyVersion).where(PolicyVersion.version == 2))
+        assert second is not None and second.summary["pn_from"] == "learned/tiny@1"
+        assert second.config["use_projection"] is False
     with db.session(write=True) as s, pytest.raises(InvalidInput, match="no trained checkpoint"):
         create_job(s, "flatten", {"policy": "learned/tiny@9", "trials": 1}, created_by=None)
     r = as_role["client"].post("/api/jobs", json={"kind": "train", "params": {"image_size": 40}})
