@@ -63,6 +63,22 @@ def _augment(batch: dict[str, torch.Tensor], gen: torch.Generator,
     return flip_batch(batch, h, v)
 
 
+def _fit_epoch(net: torch.nn.Module, opt: torch.optim.Optimizer, data: dict[str, torch.Tensor],
+               batch: int, rng: np.random.Generator, gen: torch.Generator, augment: bool,
+               loss_of: Callable[[dict[str, torch.Tensor]], torch.Tensor]) -> float:
+    """One pass over shuffled, augmented batches; returns the mean training loss."""
+    net.train()
+    losses = []
+    for idx in _batches(len(data["points"]), batch, rng):
+        loss = loss_of(_augment({k: v[idx] for k, v in data.items()}, gen, augment))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    net.eval()
+    return float(np.mean(losses))
+
+
 def train_pn(train: Arrays, val: Arrays, cfg: TrainConfig,
              progress: Progress | None = None) -> tuple[ProposalNet, Curve]:
     torch.manual_seed(cfg.seed)
@@ -74,20 +90,12 @@ def train_pn(train: Arrays, val: Arrays, cfg: TrainConfig,
     tr, va = train.tensors(cfg.device), val.tensors(cfg.device)
     curve: Curve = {"train_loss": [], "val_loss": []}
     for epoch in range(1, cfg.pn_epochs + 1):
-        net.train()
-        losses = []
-        for idx in _batches(len(train), cfg.pn_batch, rng):
-            b = _augment({k: v[idx] for k, v in tr.items()}, gen, cfg.augment)
-            loss = proposal_loss(net(b["seg"], b["candidates"]), b["grasp"])
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            losses.append(float(loss.detach()))
-        net.eval()
+        train_loss = _fit_epoch(net, opt, tr, cfg.pn_batch, rng, gen, cfg.augment,
+                                lambda b: proposal_loss(net(b["seg"], b["candidates"]), b["grasp"]))
         with torch.no_grad():
             val_loss = float(proposal_loss(net(va["seg"], va["candidates"]), va["grasp"]))
         sched.step(val_loss)
-        curve["train_loss"].append(float(np.mean(losses)))
+        curve["train_loss"].append(train_loss)
         curve["val_loss"].append(val_loss)
         if progress:
             progress("pn", epoch, cfg.pn_epochs, {k: v[-1] for k, v in curve.items()})
@@ -127,24 +135,17 @@ def train_an(train: Arrays, val: Arrays, pn: ProposalNet, cfg: TrainConfig,
     curve: Curve = {"train_loss": [], "val_loss": [], "val_mse": [], "val_outside": []}
     for epoch in range(1, cfg.an_epochs + 1):
         use_proj = cfg.use_projection and epoch >= cfg.proj_from_epoch
-        net.train()
-        losses = []
-        for idx in _batches(len(train), cfg.an_batch, rng):
-            b = _augment({k: v[idx] for k, v in tr.items()}, gen, cfg.augment)
-            pred = net(b["seg"], b["grasp"], b["mask"])
-            loss = action_loss(pred, b["points"], use_projection=use_proj, w=weights)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            losses.append(float(loss.detach()))
-        net.eval()
+        train_loss = _fit_epoch(
+            net, opt, tr, cfg.an_batch, rng, gen, cfg.augment,
+            lambda b, p=use_proj: action_loss(net(b["seg"], b["grasp"], b["mask"]), b["points"],
+                                              use_projection=p, w=weights))
         with torch.no_grad():
             pred = net(va["seg"], va["grasp"], va["mask"])
             curve["val_loss"].append(float(action_loss(pred, va["points"],
                                                        use_projection=use_proj, w=weights)))
             curve["val_mse"].append(float(torch.nn.functional.mse_loss(pred, va["points"])))
             curve["val_outside"].append(outside_fraction(pred, va["mask"]))
-        curve["train_loss"].append(float(np.mean(losses)))
+        curve["train_loss"].append(train_loss)
         if progress:
             progress("an", epoch, cfg.an_epochs, {k: v[-1] for k, v in curve.items()})
     return net, curve
