@@ -46,14 +46,6 @@ class Settings(BaseSettings):
             self.database_url = f"sqlite:///{(self.data_dir / 'flatcell.db').as_posix()}"
         return self
 
-    @property
-    def image_dir(self) -> Path:
-        return self.data_dir / "images"
-
-    @property
-    def original_dir(self) -> Path:
-        return self.data_dir / "originals"
-
 
 @lru_cache
 def get_settings() -> Settings:

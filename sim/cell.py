@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -67,28 +67,6 @@ class OperationConfig:
 HOME = {"left": np.array([-0.45, 0.0, 0.2]), "right": np.array([0.45, 0.0, 0.2])}
 
 
-@dataclass
-class Frame:
-    """A light record for replay: cloth vertices and arm joints at one instant."""
-
-    t: float
-    cloth: np.ndarray  # (N, 3) float32
-    q: dict[str, np.ndarray]
-
-
-@dataclass
-class Recorder:
-    fps: float = 10.0
-    frames: list[Frame] = field(default_factory=list)
-    _next_t: float = 0.0
-
-    def maybe(self, t: float, cloth: np.ndarray, q: dict[str, np.ndarray]) -> None:
-        if t + 1e-9 >= self._next_t:
-            self.frames.append(Frame(t, cloth.astype(np.float32).copy(),
-                                     {k: v.copy() for k, v in q.items()}))
-            self._next_t = t + 1.0 / self.fps
-
-
 class SimCell(Cell):
     def __init__(self, fabric: str = "I", *, scene: SceneConfig = SceneConfig(),
                  operation: OperationConfig = OperationConfig(), render: bool = True,
@@ -103,7 +81,6 @@ class SimCell(Cell):
         self._render = render
         self._renderer: mujoco.Renderer | None = None
         self._unstable: str | None = None
-        self.recorder: Recorder | None = None
         self.library = library  # a folder of settled initial states, filled as seeds are used
         self._load(fabric)
 
@@ -198,8 +175,6 @@ class SimCell(Cell):
     def step(self, n: int = 1) -> None:
         for _ in range(n):
             mujoco.mj_step(self.model, self.data)
-            if self.recorder is not None:
-                self.recorder.maybe(self.data.time, self.cloth(), self.q)
         self._check()
         if self.on_frame is not None:
             self.on_frame(self)

@@ -35,10 +35,6 @@ class SceneConfig:
     selfcollide: str = "auto"
 
 
-def cloth_vertex_count(config: SceneConfig) -> int:
-    return config.grid * config.grid
-
-
 def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig()) -> str:
     n = config.grid
     spacing = CLOTH_SIDE_M / (n - 1)
