@@ -6,6 +6,7 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
 
+import httpx
 from fastapi import APIRouter, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, JSONResponse
@@ -22,6 +23,7 @@ from backend.api.routes import (
     jobs,
     policies,
     system,
+    viewer,
 )
 from flatcell import __version__
 from flatcell.config import Settings, get_settings
@@ -46,7 +48,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        yield
+        async with httpx.AsyncClient(timeout=10.0) as client:  # the viewer proxy's
+            app.state.http = client
+            yield
         app.state.db.dispose()
 
     app = FastAPI(title="flatcell", version=__version__, lifespan=lifespan,
@@ -68,9 +72,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                             status_code=422)
 
     api = APIRouter(prefix="/api")
-    for module in (system, images, annotation, annotations, export, jobs, policies, admin):
+    for module in (system, images, annotation, annotations, export, jobs, policies, admin,
+                   viewer):
         api.include_router(module.router)
     app.include_router(api)
+    app.include_router(viewer.proxy)
 
     if (FRONTEND_DIST / "index.html").exists():
         app.mount("/", StaticFiles(directory=FRONTEND_DIST, html=True), name="frontend")

@@ -10,7 +10,8 @@ from __future__ import annotations
 import importlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -72,8 +73,42 @@ class Cell(ABC):
     @abstractmethod
     def execute(self, action: Action) -> Outcome: ...
 
+    def start_recording(self, fps: float) -> None:  # noqa: B027 - optional
+        """Start keeping a light 3-D record of what the cell does (for replays)."""
+
+    def stop_recording(self) -> Recording | None:
+        """The record since start_recording, or None if this cell keeps none."""
+        return None
+
     def close(self) -> None:  # noqa: B027 - optional
         """Release renderers, drivers and so on."""
+
+
+class Recording(ABC):
+    """A step's 3-D record, as a cell made it; viewers of the same kind play it back."""
+
+    @property
+    @abstractmethod
+    def usable(self) -> bool:
+        """False when there is nothing worth replaying (no frames, or non-finite ones)."""
+
+    @abstractmethod
+    def save(self, path: Path) -> None: ...
+
+
+class Viewer(Protocol):
+    """A live 3-D view of a cell (the worker hosts it; see sim/viewer.py)."""
+
+    port: int
+
+    def on_frame(self, cell: Any) -> None: ...
+    def show_status(self, **fields: Any) -> None: ...
+    def show_observation(self, image: np.ndarray) -> None: ...
+    def show_decision(self, calibration: Calibration, *, action_px: np.ndarray,
+                      candidates_px: tuple[np.ndarray, np.ndarray] | None = None,
+                      pn_map: np.ndarray | None = None) -> None: ...
+    def play_files(self, clips: list[tuple[Path, str, np.ndarray | None]]) -> None: ...
+    def close(self) -> None: ...
 
 
 def reward(coverage_before: float, coverage_after: float, *, min_gap: float = 0.01) -> float:
@@ -88,12 +123,22 @@ def reward(coverage_before: float, coverage_after: float, *, min_gap: float = 0.
 SUCCESS_COVERAGE = 0.95
 
 CELLS = {"sim": "sim.cell:SimCell"}
+VIEWERS = {"sim": "sim.viewer:CellViewer"}
+
+
+def _load(registry: dict[str, str], what: str, kind: str) -> Any:
+    try:
+        module, _, cls = registry[kind].partition(":")
+    except KeyError:
+        raise ValueError(f"unknown {what} {kind!r}; choose from {sorted(registry)}") from None
+    return getattr(importlib.import_module(module), cls)
 
 
 def make_cell(kind: str = "sim", **kwargs: Any) -> Cell:
     """A cell by name, imported only when asked for (real cells register here too)."""
-    try:
-        module, _, cls = CELLS[kind].partition(":")
-    except KeyError:
-        raise ValueError(f"unknown cell {kind!r}; choose from {sorted(CELLS)}") from None
-    return getattr(importlib.import_module(module), cls)(**kwargs)
+    return _load(CELLS, "cell", kind)(**kwargs)  # type: ignore[no-any-return]
+
+
+def make_viewer(kind: str = "sim", **kwargs: Any) -> Viewer:
+    """The 3-D viewer for a kind of cell (host, port, fps)."""
+    return _load(VIEWERS, "viewer", kind)(**kwargs)  # type: ignore[no-any-return]

@@ -19,7 +19,16 @@ class Settings(BaseSettings):
 
     api_host: str = "127.0.0.1"
     api_port: int = Field(8000, ge=1, le=65535)
-    viser_port: int = Field(8080, ge=1, le=65535)
+    # The worker's 3D viewer (viser). It has no authentication of its own: it binds to loopback
+    # and browsers reach it through the API's /viewer/{worker}/ proxy. Behind a container network
+    # set the host to 0.0.0.0 and viewer_advertise_host to the name the API reaches it by.
+    viewer_enabled: bool = True
+    viser_host: str = "127.0.0.1"
+    viser_port: int = Field(8080, ge=1, le=65535)  # if busy, viser takes the next free port
+    viewer_advertise_host: str = ""
+    viewer_fps: float = Field(30.0, gt=0, le=120)
+    # Replay records: cloth vertices and arm joints per step at this many frames per sim second.
+    replay_fps: float = Field(10.0, gt=0, le=100)
 
     # Vision (paper §3.2.1): working resolution, candidate grid, centre band.
     image_size: int = Field(256, ge=32, le=2048)

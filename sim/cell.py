@@ -30,6 +30,7 @@ from flatcell.vision.segment import segment
 from sim.arms import ARMS, JOINTS
 from sim.fabrics import CLOTH_SIDE_M, fabric as get_fabric
 from sim.kinematics import DualArmKinematics, IKError
+from sim.replay import ReplayRecorder
 from sim.scene import (
     CAMERA_FOVY_DEG,
     GROUP_CLOTH,
@@ -78,6 +79,9 @@ class SimCell(Cell):
         self.q = {side: np.zeros(len(JOINTS)) for side in ARMS}
         self.q_home = {side: self.kin.solve(side, HOME[side], self.q[side]).q for side in ARMS}
         self.on_frame = on_frame  # e.g. the 3D viewer, called every few steps
+        self.phase = "idle"  # what the operation is doing: for viewers and replay records
+        self.f_int = 0.0  # internal force of the pull (N), 0 outside it
+        self.recorder: ReplayRecorder | None = None
         self._render = render
         self._renderer: mujoco.Renderer | None = None
         self._unstable: str | None = None
@@ -176,8 +180,26 @@ class SimCell(Cell):
         for _ in range(n):
             mujoco.mj_step(self.model, self.data)
         self._check()
+        self._notify()
+
+    def _notify(self) -> None:
+        if self.recorder is not None:
+            self.recorder.on_frame(self)
         if self.on_frame is not None:
             self.on_frame(self)
+
+    def start_recording(self, fps: float) -> None:
+        self.recorder = ReplayRecorder(fps)
+        self.recorder.capture(self)
+
+    def stop_recording(self) -> ReplayRecorder | None:
+        recorder, self.recorder = self.recorder, None
+        return recorder
+
+    def _set_phase(self, phase: str) -> None:
+        """Mark a phase change and let the frame hook see it (a pad may have jumped)."""
+        self.phase = phase
+        self._notify()
 
     def kinetic_xy(self) -> float:
         qv = self.data.qvel[self.vert_dadr[:, None] + np.arange(2)]
@@ -351,6 +373,8 @@ class SimCell(Cell):
             self._unstable = str(exc)
             return Outcome(ok=False, stop_reason="unstable", error=str(exc), table_points=points,
                            timings_s={"total": time.perf_counter() - wall0})
+        finally:
+            self.phase, self.f_int = "idle", 0.0
 
     # ---- one operation -----------------------------------------------------------------
     def _surface_z(self, xy: np.ndarray) -> float:
@@ -399,6 +423,7 @@ class SimCell(Cell):
     def _press_and_pull(self, points: np.ndarray, timings: dict[str, float],
                         wall0: float) -> Outcome:
         op, dt = self.op, self.model.opt.timestep
+        self._set_phase("start")
         targets = {}
         for side, p in zip(ARMS, points, strict=True):
             xy = p[:2]
@@ -415,6 +440,7 @@ class SimCell(Cell):
         for side in ARMS:  # moves in the air take no simulated time; viewers animate them
             self._place_pad(side, hover[side])
         mujoco.mj_forward(self.model, self.data)
+        self._set_phase("press")
         timings["approach"] = time.perf_counter() - wall0
 
         # Descend until the pad presses the cloth with the set normal force (or reaches
@@ -447,6 +473,7 @@ class SimCell(Cell):
 
         # Pull apart along the line between the pads, in the internal-force frame Σ_int.
         t = time.perf_counter()
+        self._set_phase("pull")
         left, right = self.pad_position("left"), self.pad_position("right")
         axis = right[:2] - left[:2]
         span = float(np.linalg.norm(axis))
@@ -462,6 +489,7 @@ class SimCell(Cell):
             tension = 0.5 * (float(f_l[:2] @ u) - float(f_r[:2] @ u))
             history.append(tension)
             f_int = float(np.mean(history[-window:]))
+            self.f_int = f_int
             trace.append((self.data.time, f_int))
             if f_int >= op.target_force_n and len(history) >= window:
                 stop = "force"
@@ -484,6 +512,8 @@ class SimCell(Cell):
         # Release, lift, settle.
         t = time.perf_counter()
         self._release_grips()
+        self.f_int = 0.0
+        self._set_phase("release")
         steps = max(1, int(round(op.lift_s / dt)))
         start = {s: self.pad_position(s) for s in ARMS}
         for k in range(1, steps + 1):
@@ -493,7 +523,9 @@ class SimCell(Cell):
                 self._place_pad(side, p)
             self.step()
         self.home()
+        self._set_phase("settle")
         settled = self.settle(op.settle_min_s, op.settle_max_s)
+        self._set_phase("idle")
         timings["release_settle"] = time.perf_counter() - t
         timings["settle_sim_s"] = settled
         timings["total"] = time.perf_counter() - wall0

@@ -1,7 +1,9 @@
-"""What a running job can reach: the database, the image store, the cell, cancellation."""
+"""What a running job can reach: the database, the image store, the cell, its 3-D viewer,
+cancellation."""
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -11,6 +13,8 @@ from typing import Any
 from flatcell.config import Settings
 from flatcell.db.session import Database
 from flatcell.images import ImageStore
+
+log = logging.getLogger("flatcell.worker")
 
 
 class Cancelled(Exception):
@@ -29,6 +33,8 @@ class JobContext:
     worker_id: str
     job_id: int
     get_cell: Callable[[], Any]
+    viewer: Any = None  # flatcell.cell.Viewer of the worker, if it hosts one
+    job_kind: str = ""
     cancelled: threading.Event = field(default_factory=threading.Event)
     lost: threading.Event = field(default_factory=threading.Event)
 
@@ -42,8 +48,22 @@ class JobContext:
     def cell(self) -> Any:
         """The worker's cell (made once per worker, reused across jobs and fabrics)."""
         cell = self.get_cell()
-        cell.on_frame = lambda _cell: self.check()  # cancel even in mid-operation
+        cell.on_frame = self._on_frame
         return cell
+
+    def _on_frame(self, cell: Any) -> None:
+        self.check()  # cancel even in mid-operation
+        if self.viewer is not None:
+            self.viewer.on_frame(cell)
+
+    def view(self, method: str, *args: Any, **kwargs: Any) -> None:
+        """Tell the viewer something; a viewer error is logged, never fails the job."""
+        if self.viewer is None:
+            return
+        try:
+            getattr(self.viewer, method)(*args, **kwargs)
+        except Exception:
+            log.exception("viewer %s failed", method)
 
     @property
     def state_dir(self) -> Path:

@@ -13,7 +13,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
-from flatcell.cell import SUCCESS_COVERAGE, Action, reward
+from flatcell.cell import SUCCESS_COVERAGE, Action, Observation, reward
 from flatcell.db.models import Step, Trial, utcnow
 from flatcell.images import encode_png
 from flatcell.perception import Perception, perceive
@@ -62,6 +62,18 @@ def _state_file(ctx: JobContext, trial_id: int, index: int) -> Path:
     return ctx.state_dir / "steps" / f"trial{trial_id}" / f"step{index}.npy"
 
 
+def replay_file(ctx: JobContext, trial_id: int, index: int) -> Path:
+    return ctx.settings.data_dir / "replays" / f"trial{trial_id}" / f"step{index}.npz"
+
+
+def _show_decision(ctx: JobContext, obs: Observation, seen: Perception, policy: Policy,
+                   action: Action) -> None:
+    ctx.view("show_observation", obs.image)
+    ctx.view("show_decision", obs.calibration, action_px=action.as_array(),
+             candidates_px=(seen.candidates.left, seen.candidates.right),
+             pn_map=policy.last_map)
+
+
 def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
     """Run (or resume, or skip if finished) one trial of a job."""
     cell = ctx.cell()
@@ -86,6 +98,10 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
                           seed=spec.seed, initial_coverage=seen.coverage, status="running")
             s.add(trial)
     status = "done"
+    show = lambda step, coverage, reward=None: ctx.view(  # noqa: E731
+        "show_status", job_id=job_id, kind=ctx.job_kind, trial=spec.index, step=step,
+        coverage=coverage, reward=reward, policy=policy.name)
+    show(len(done), seen.coverage)
     for k in range(len(done), spec.max_ops):
         if seen.coverage >= SUCCESS_COVERAGE:
             break
@@ -100,7 +116,13 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
         if spec.fault_step == k:
             cell.data.qvel[cell.vert_dadr[0]] = np.nan
         before_sha = ctx.store.put_step_png(encode_png(obs.image))
-        outcome = cell.execute(action)
+        _show_decision(ctx, obs, seen, policy, action)
+        show(k, seen.coverage)
+        cell.start_recording(ctx.settings.replay_fps)
+        try:
+            outcome = cell.execute(action)
+        finally:
+            record = cell.stop_recording()
         step = Step(trial_id=trial.id, index=k, before_sha=before_sha,
                     coverage_before=seen.coverage, action_px=action.as_array().tolist(),
                     action_table_m=None if outcome.table_points is None
@@ -109,6 +131,10 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
                     peak_force_n=outcome.peak_force_n, travel_m=outcome.travel_m,
                     stop_reason=outcome.stop_reason, error=outcome.error,
                     timings_s={k2: round(v, 4) for k2, v in outcome.timings_s.items()})
+        if record is not None and record.usable:
+            path = replay_file(ctx, trial.id, k)
+            record.save(path)
+            step.replay_file = str(path.relative_to(ctx.settings.data_dir))
         if outcome.ok:
             obs = cell.observe()
             after = _see(ctx, obs.image)
@@ -120,6 +146,7 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
             path.parent.mkdir(parents=True, exist_ok=True)
             np.save(path, cell.save_state())
             step.state_file = str(path.relative_to(ctx.settings.data_dir))
+            show(k, after.coverage, step.reward)
             seen = after
         else:
             step.status = "failed"

@@ -19,6 +19,7 @@ from typing import Any
 
 from sqlalchemy import delete
 
+from flatcell.cell import Viewer, make_viewer
 from flatcell.config import Settings
 from flatcell.db.models import JobStatus, WorkerRow, utcnow
 from flatcell.db.session import Database
@@ -27,6 +28,7 @@ from flatcell.images import ImageStore
 from flatcell.jobs import service
 from worker.context import Cancelled, JobContext, LeaseLost
 from worker.kinds import RUNNERS
+from worker.replays import ReplayWatcher
 
 log = logging.getLogger("flatcell.worker")
 POLL_S = 0.25
@@ -42,6 +44,8 @@ class Worker:
         self.lease_s = lease_s
         self.idle_sleep_s = idle_sleep_s
         self._cell: Any = None
+        self.viewer: Viewer | None = None
+        self.viewer_url: str | None = None
 
     def cell(self) -> Any:
         if self._cell is None:
@@ -49,6 +53,23 @@ class Worker:
 
             self._cell = make_cell("sim", library=self.settings.data_dir / "sim-states" / "library")
         return self._cell
+
+    def _start_viewer(self) -> None:
+        """The 3-D viewer of this worker's cell, on loopback unless configured otherwise. A
+        worker without one still works (the dashboard says it has none)."""
+        s = self.settings
+        if not s.viewer_enabled:
+            return
+        try:
+            self.viewer = make_viewer("sim", host=s.viser_host, port=s.viser_port,
+                                      fps=s.viewer_fps)
+        except Exception:
+            log.exception("no 3-D viewer: it failed to start")
+            return
+        host = s.viewer_advertise_host or (
+            socket.gethostname() if s.viser_host in ("0.0.0.0", "::") else s.viser_host)
+        self.viewer_url = f"http://{host}:{self.viewer.port}"
+        log.info("3-D viewer at %s", self.viewer_url)
 
     def _register(self, job_id: int | None) -> None:
         with self.db.session(write=True) as s:
@@ -58,6 +79,7 @@ class Worker:
                 s.add(row)
             row.heartbeat_at = utcnow()
             row.job_id = job_id
+            row.viewer_url = self.viewer_url
 
     def run(self, *, stop: threading.Event | None = None, max_jobs: int | None = None,
             exit_when_idle: bool = False) -> int:
@@ -65,6 +87,11 @@ class Worker:
         stop = stop or threading.Event()
         ran = 0
         last_beat = 0.0
+        self._start_viewer()
+        replays = None
+        if self.viewer is not None:
+            replays = ReplayWatcher(self.db, self.settings, self.id, self.viewer)
+            replays.start()
         try:
             while not stop.is_set() and (max_jobs is None or ran < max_jobs):
                 if time.monotonic() - last_beat > 2.0:
@@ -83,6 +110,10 @@ class Worker:
         finally:
             with self.db.session(write=True) as s:
                 s.execute(delete(WorkerRow).where(WorkerRow.id == self.id))
+            if replays is not None:
+                replays.stop()
+            if self.viewer is not None:
+                self.viewer.close()
             if self._cell is not None:
                 self._cell.close()
             self.db.dispose()
@@ -114,7 +145,8 @@ class Worker:
 
     def run_job(self, job_id: int) -> JobStatus:
         ctx = JobContext(db=self.db, settings=self.settings, store=self.store,
-                         worker_id=self.id, job_id=job_id, get_cell=self.cell)
+                         worker_id=self.id, job_id=job_id, get_cell=self.cell,
+                         viewer=self.viewer)
         self._register(job_id)
         done = threading.Event()
         beat = threading.Thread(target=self._heartbeat, args=(ctx, done), daemon=True)
@@ -123,6 +155,8 @@ class Worker:
         try:
             with self.db.session() as s:
                 job = service.get_job(s, job_id)
+            ctx.job_kind = job.kind
+            ctx.view("show_status", job_id=job_id, kind=job.kind)
             result = RUNNERS[job.kind](ctx, job)
         except Cancelled:
             status = JobStatus.cancelled
@@ -140,5 +174,6 @@ class Worker:
         with self.db.session(write=True) as s:
             service.finish(s, job_id, self.id, status, error=error, result=result)
         self._register(None)
+        ctx.view("show_status", job_id=None)
         log.info("job %s %s", job_id, status.value)
         return status

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from typing import Annotated
 
-from fastapi import Depends, HTTPException, Request, status
+from fastapi import Depends, FastAPI, HTTPException, Request, status
 from sqlalchemy.orm import Session
 
 from backend.api.caches import LRU
@@ -34,8 +34,6 @@ def get_read_session(request: Request) -> Iterator[Session]:
         yield session
 
 
-
-
 def get_candidate_cache(request: Request) -> LRU[int, list[CandidatePublic]]:
     return request.app.state.candidate_cache
 
@@ -61,12 +59,17 @@ def _key_from(request: Request) -> str | None:
     return None
 
 
-def _resolve(request: Request, key: str) -> Annotator | None:
+def resolve_key_cached(app: FastAPI, key: str) -> Annotator | None:
+    """The key's owner, through the process's short-lived key cache."""
     def load() -> Annotator | None:
-        with _db(request).session() as session:
+        with app.state.db.session() as session:
             return resolve_key(session, key)
 
-    return request.app.state.key_cache.get_or_load(hash_key(key), load)
+    return app.state.key_cache.get_or_load(hash_key(key), load)  # type: ignore[no-any-return]
+
+
+def _resolve(request: Request, key: str) -> Annotator | None:
+    return resolve_key_cached(request.app, key)
 
 
 def get_current_user(request: Request) -> Annotator:

@@ -190,6 +190,7 @@ class StepPublic(ORM):
     timings_s: dict | None
     before_url: str = ""
     after_url: str | None = None
+    replay: bool = Field(False, description="a 3-D record of this step can be replayed")
 
 
 class TrialPublic(ORM):
@@ -234,9 +235,25 @@ class WorkerPublic(ORM):
     id: str
     host: str
     pid: int
+    started_at: UTCDatetime
     heartbeat_at: UTCDatetime
     job_id: int | None
-    viewer_url: str | None
+    viewer_url: str | None = Field(description="where the worker's viewer listens (for the API)")
+    viewer_path: str | None = Field(None, description="the viewer through the API's proxy")
+    alive: bool = False
+
+
+class ReplayRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    trial_id: int = Field(ge=1)
+    step_index: int | None = Field(None, ge=0, description="one step; none: the whole trial")
+
+
+class ReplayAccepted(BaseModel):
+    worker_id: str
+    trial_id: int
+    step_index: int | None
+    steps: int
 
 
 class PolicyPublic(BaseModel):

@@ -265,6 +265,11 @@ class WorkerRow(Base):
     heartbeat_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
     job_id: Mapped[int | None] = mapped_column(Integer)
     viewer_url: Mapped[str | None] = mapped_column(String(255))
+    # A replay the dashboard asked this worker's viewer to play: the trial, one step of it or
+    # all (None), and a counter the worker watches (each request bumps it, even a repeat).
+    replay_trial_id: Mapped[int | None] = mapped_column(Integer)
+    replay_step_index: Mapped[int | None] = mapped_column(Integer)
+    replay_seq: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
 
 
 class Trial(Base):
@@ -316,6 +321,7 @@ class Step(Base):
     error: Mapped[str | None] = mapped_column(Text)
     timings_s: Mapped[dict | None] = mapped_column(JSON)
     state_file: Mapped[str | None] = mapped_column(String(255))  # sim state after, to resume
+    replay_file: Mapped[str | None] = mapped_column(String(255))  # 3-D record (sim.replay)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
 
     trial: Mapped[Trial] = relationship(back_populates="steps")

@@ -21,6 +21,7 @@ class Policy(ABC):
     name: str
     version: str
     needs_cell = False  # True for policies that use what only a simulator knows
+    last_map: np.ndarray | None = None  # the proposal map behind the last act (learned), for viewers
 
     @abstractmethod
     def act(self, seen: Perception, rng: np.random.Generator) -> Action: ...

@@ -41,7 +41,7 @@ class LearnedPolicy(Policy):
         return a * (src - 1), grasp[0, 0].cpu().numpy()
 
     def act(self, seen: Perception, rng: np.random.Generator) -> Action:
-        a, _ = self.predict(seen)
+        a, self.last_map = self.predict(seen)
         left, right = a[:2], a[2:]
         if self.snap:
             c = seen.candidates

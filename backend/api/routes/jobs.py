@@ -24,7 +24,8 @@ from backend.api.schemas import (
     TrialWithSteps,
     WorkerPublic,
 )
-from flatcell.db.models import EvaluationRow, Job, JobStatus, Step, Trial, WorkerRow
+from backend.api.routes.viewer import is_alive, viewer_path
+from flatcell.db.models import EvaluationRow, Job, JobStatus, Step, Trial, WorkerRow, utcnow
 from flatcell.errors import NotFound
 from flatcell.jobs import service
 
@@ -36,7 +37,8 @@ def step_public(step: Step) -> StepPublic:
     out = StepPublic.model_validate(step)
     return out.model_copy(update={
         "before_url": f"/api/steps/{step.id}/before.png",
-        "after_url": f"/api/steps/{step.id}/after.png" if step.after_sha else None})
+        "after_url": f"/api/steps/{step.id}/after.png" if step.after_sha else None,
+        "replay": step.replay_file is not None})
 
 
 @router.post("/jobs", status_code=202, response_model=JobPublic)
@@ -162,6 +164,39 @@ def evaluations(session: ReadSession, _: JobClient, policy: str | None = None,
 
 @router.get("/workers", response_model=ListOf[WorkerPublic])
 def workers(session: ReadSession, _: JobClient) -> object:
+    """Running workers: the job each is on and its 3-D viewer (through /viewer/{id}/)."""
     rows = list(session.scalars(select(WorkerRow).order_by(WorkerRow.started_at)))
-    return ListOf[WorkerPublic](data=[WorkerPublic.model_validate(r) for r in rows],
-                                count=len(rows))
+    now = utcnow()
+    data = [WorkerPublic.model_validate(r).model_copy(update={
+        "alive": is_alive(r.heartbeat_at, now),
+        "viewer_path": viewer_path(r.id) if r.viewer_url else None}) for r in rows]
+    return ListOf[WorkerPublic](data=data, count=len(data))
+
+
+def _recent_jobs(db: DatabaseDep, limit: int) -> dict[int, JobPublic]:
+    with db.session() as s:
+        rows = s.scalars(select(Job).order_by(Job.id.desc()).limit(limit))
+        return {r.id: JobPublic.model_validate(r) for r in rows}
+
+
+def _job_state(job: JobPublic) -> tuple:
+    return (job.status, job.progress_done, job.progress_total, job.cancel_requested,
+            job.worker_id, job.error)
+
+
+@router.get("/events", response_class=EventSourceResponse)
+async def all_events(db: DatabaseDep, _: JobClient,
+                     limit: Annotated[int, Query(ge=1, le=500)] = 100,
+                     ) -> AsyncIterator[ServerSentEvent]:
+    """Server-sent events for the dashboard: a `job` event (the job's JSON) for each of the
+    latest jobs at connect, then whenever a job appears or its status or progress changes."""
+    last: dict[int, tuple] = {}
+    while True:
+        jobs = await run_in_threadpool(_recent_jobs, db, limit)
+        for job_id in sorted(jobs):
+            state = _job_state(jobs[job_id])
+            if last.get(job_id) != state:
+                last[job_id] = state
+                yield ServerSentEvent(event="job", data=jobs[job_id].model_dump(mode="json"),
+                                      id=str(job_id))
+        await asyncio.sleep(EVENT_POLL_S)
