@@ -1,5 +1,6 @@
 // The annotate page: one leased image, two clicks (left green, right red), Enter to submit.
 import { ApiError, loadImage, postJson } from "./api";
+import { escapeHtml } from "./html";
 import { actionFor, type Mode, SKIP_REASONS } from "./keys";
 import * as sel from "./selection";
 import type { Candidate, Me, NextResponse, Progress, Task } from "./types";
@@ -11,10 +12,12 @@ interface Loaded {
   img: HTMLImageElement;
 }
 
-export function mountAnnotate(root: HTMLElement, me: Me, logout: () => void): void {
+/** Mount the page; `nav` is header links (trusted HTML). Returns a function that unmounts it. */
+export function mountAnnotate(root: HTMLElement, me: Me, logout: () => void, nav = ""): () => void {
   root.innerHTML = `
     <header>
       <strong>flatcell</strong> · annotate
+      <nav>${nav}</nav>
       <span class="who">${escapeHtml(me.name)} (${me.role})</span>
       <span id="counts" class="counts"></span>
       <button id="logout" type="button">Log out</button>
@@ -237,7 +240,7 @@ export function mountAnnotate(root: HTMLElement, me: Me, logout: () => void): vo
     prompt();
   });
 
-  document.addEventListener("keydown", (ev) => {
+  const onKey = (ev: KeyboardEvent) => {
     if (ev.target instanceof HTMLInputElement || !root.isConnected) return;
     const action = actionFor(ev.key, mode);
     if (!action) return;
@@ -274,7 +277,8 @@ export function mountAnnotate(root: HTMLElement, me: Me, logout: () => void): vo
         }
         break;
     }
-  });
+  };
+  document.addEventListener("keydown", onKey);
 
   root.querySelector("#submit")!.addEventListener("click", () => void submit());
   root.querySelector("#back")!.addEventListener("click", () => void back());
@@ -291,8 +295,6 @@ export function mountAnnotate(root: HTMLElement, me: Me, logout: () => void): vo
     show(await fetchTask([]));
     prefetch();
   });
-}
 
-export function escapeHtml(s: string): string {
-  return s.replace(/[&<>"']/g, (ch) => `&#${ch.charCodeAt(0)};`);
+  return () => document.removeEventListener("keydown", onKey);
 }

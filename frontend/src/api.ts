@@ -47,6 +47,11 @@ export async function postJson<T>(path: string, body: unknown = {}): Promise<T> 
   return (await call(path, { method: "POST", body: JSON.stringify(body) })).json() as Promise<T>;
 }
 
+/** A request whose answer has no body worth reading (204 and the like). */
+export async function send(method: string, path: string, body?: unknown): Promise<void> {
+  await call(path, body === undefined ? { method } : { method, body: JSON.stringify(body) });
+}
+
 /** Fetch an image with the key and decode it, so it is ready to draw without a wait. */
 export async function loadImage(path: string): Promise<HTMLImageElement> {
   const blob = await (await call(path)).blob();

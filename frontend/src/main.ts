@@ -1,16 +1,29 @@
-// Entry: a login form for the API key, then the annotate page.
+// Entry: a login form for the API key, then the page the hash names (see routes.ts):
+// supervisors and admins get the dashboard and the annotate page, demonstrators annotate.
 import "./style.css";
-import { ApiError, getJson, getKey, setKey } from "./api";
-import { escapeHtml, mountAnnotate } from "./annotate";
+import { ApiError, getJson, getKey, send, setKey } from "./api";
+import { mountAnnotate } from "./annotate";
+import { headerHtml, mountDashboard } from "./dashboard";
+import { escapeHtml } from "./html";
+import { ANNOTATE, canSupervise, DASHBOARD, route } from "./routes";
 import type { Me } from "./types";
 
 const root = document.querySelector<HTMLElement>("#app")!;
+let me: Me | null = null;
+let dispose: (() => void) | null = null;
+
+function unmount(): void {
+  dispose?.();
+  dispose = null;
+}
 
 function showLogin(message = ""): void {
+  unmount();
+  me = null;
   root.innerHTML = `
     <form id="login" class="login">
       <h1>flatcell</h1>
-      <p>Dual-arm fabric flattening: label where the two arms should press.</p>
+      <p>Dual-arm fabric flattening: label where the two arms should press, and watch the cell work.</p>
       <label>API key <input id="key" name="key" type="password" autocomplete="off" required /></label>
       <button type="submit">Log in</button>
       <p id="login-error" class="error">${escapeHtml(message)}</p>
@@ -20,9 +33,9 @@ function showLogin(message = ""): void {
     ev.preventDefault();
     const key = root.querySelector<HTMLInputElement>("#key")!.value.trim();
     try {
-      const me = await getJson<Me>("/api/auth/me", key);
+      const who = await getJson<Me>("/api/auth/me", key);
       setKey(key);
-      start(me);
+      start(who);
     } catch (e) {
       showLogin(e instanceof ApiError ? e.message : String(e));
     }
@@ -30,18 +43,50 @@ function showLogin(message = ""): void {
   root.querySelector<HTMLInputElement>("#key")!.focus();
 }
 
-function logout(): void {
+async function logout(): Promise<void> {
+  unmount();
+  await send("DELETE", "/api/viewer/session").catch(() => undefined); // the viewer's cookie
   setKey(null);
+  history.replaceState(null, "", location.pathname + location.search); // the next user lands on their own page
   showLogin();
 }
 
-function start(me: Me): void {
-  if (me.role === "client") {
+function render(): void {
+  if (!me) return;
+  unmount();
+  const r = route(location.hash, me.role);
+  if (r.hash !== location.hash) history.replaceState(null, "", r.hash);
+  // Each page gets a fresh element: a page left behind sees itself disconnected.
+  const page = document.createElement("div");
+  page.className = "page";
+  root.replaceChildren(page);
+  const out = () => void logout();
+  if (r.page === "dashboard") {
+    dispose = mountDashboard(page, me, out);
+  } else if (r.page === "annotate") {
+    const nav = canSupervise(me.role) ? `<a id="nav-dashboard" href="${DASHBOARD}">Dashboard</a>` : "";
+    dispose = mountAnnotate(page, me, out, nav);
+  } else {
+    page.innerHTML = `
+      ${headerHtml(me, "dashboard", `<a id="nav-annotate" href="${ANNOTATE}">Annotate</a>`)}
+      <main class="forbidden">
+        <p id="forbidden" class="error">The dashboard is for supervisors</p>
+        <p><a href="${ANNOTATE}">Go to the annotate page</a></p>
+      </main>`;
+    page.querySelector("#logout")!.addEventListener("click", out);
+  }
+}
+
+function start(who: Me): void {
+  if (who.role === "client") {
     showLogin("Client keys are for the REST API; log in with a demonstrator or supervisor key.");
     return;
   }
-  mountAnnotate(root, me, logout);
+  me = who;
+  render();
 }
+
+window.addEventListener("hashchange", render);
 
 async function boot(): Promise<void> {
   if (!getKey()) return showLogin();

@@ -42,3 +42,139 @@ export interface Me {
   name: string;
   role: "demonstrator" | "supervisor" | "client" | "admin";
 }
+
+export type Role = Me["role"];
+
+export interface ListOf<T> {
+  data: T[];
+  count: number;
+}
+
+export type JobStatus = "queued" | "running" | "succeeded" | "failed" | "cancelled";
+
+export interface JobPublic {
+  id: number;
+  kind: string;
+  params: Record<string, unknown>;
+  status: JobStatus;
+  priority: number;
+  progress_done: number;
+  progress_total: number;
+  error: string | null;
+  attempts: number;
+  cancel_requested: boolean;
+  worker_id: string | null;
+  created_at: string;
+  started_at: string | null;
+  finished_at: string | null;
+  result: Record<string, unknown> | null;
+}
+
+export interface StepPublic {
+  id: number;
+  index: number;
+  status: string; // ok, failed
+  coverage_before: number;
+  coverage_after: number | null;
+  action_px: number[]; // [x_left, y_left, x_right, y_right] in the 256-px image
+  action_table_m: number[][] | null;
+  noise_px: number[] | null;
+  reward: number | null;
+  peak_force_n: number | null;
+  travel_m: number | null;
+  stop_reason: string | null;
+  error: string | null;
+  timings_s: Record<string, number> | null;
+  before_url: string;
+  after_url: string | null;
+  /** true when a worker can replay this operation in its 3D viewer */
+  replay?: boolean;
+}
+
+/** data of a job stream's `step` event */
+export interface StepEvent extends StepPublic {
+  trial_id: number;
+  trial_index: number;
+  step_id: number;
+}
+
+/** data of a job stream's `progress` event */
+export interface ProgressEvent {
+  status: JobStatus;
+  done: number;
+  total: number;
+}
+
+export interface TrialPublic {
+  id: number;
+  job_id: number;
+  index: number;
+  policy: string;
+  policy_version: string;
+  fabric: string;
+  tier: string;
+  seed: number;
+  status: string; // running, done, failed
+  success: boolean | null;
+  operations: number;
+  initial_coverage: number;
+  final_coverage: number | null;
+}
+
+export interface TrialWithSteps extends TrialPublic {
+  steps: StepPublic[];
+}
+
+export interface EvaluationPublic {
+  job_id: number;
+  policy: string;
+  policy_version: string;
+  fabric: string;
+  tier: string;
+  seed_list: string;
+  trials: number;
+  final_success_rate: number; // 0..1
+  one_op_success_rate: number; // 0..1
+  mean_operations: number;
+  std_operations: number; // population standard deviation
+  min_operations: number;
+  max_operations: number;
+  max_ops: number;
+  created_at: string;
+}
+
+export interface WorkerPublic {
+  id: string;
+  host: string;
+  pid: number;
+  heartbeat_at: string;
+  job_id: number | null;
+  viewer_url: string | null;
+  viewer_path: string | null;
+  alive: boolean;
+}
+
+export interface ReplayResponse {
+  worker_id: string;
+  trial_id: number;
+  step_index: number | null;
+  /** operations the replay plays */
+  steps: number;
+}
+
+export interface PolicyPublic {
+  name: string;
+  version: string;
+  kind: "builtin" | "learned";
+  checkpoint?: string | null;
+  config?: Record<string, unknown> | null;
+  summary?: Record<string, unknown> | null;
+  created_at?: string | null;
+}
+
+export interface MetricPoint {
+  network: string;
+  name: string;
+  epoch: number;
+  value: number;
+}

@@ -1,0 +1,192 @@
+// The supervisor dashboard: jobs (live), the selected job's trials and steps, the 3D viewer,
+// evaluation tables and training curves.
+import { getJson } from "./api";
+import { Curves } from "./curves";
+import { Evaluations } from "./evaluations";
+import { openStream } from "./events";
+import { errorMessage, esc, when } from "./html";
+import { JobStore, jobSummary, pickJob, progressText, type Selection } from "./jobs";
+import { TrialView } from "./trialview";
+import type { JobPublic, ListOf, Me } from "./types";
+import { Viewer } from "./viewer";
+
+const MAX_ROWS = 200;
+
+export function headerHtml(me: Me, page: string, nav: string): string {
+  return `
+    <header>
+      <strong>flatcell</strong> · ${esc(page)}
+      <nav>${nav}</nav>
+      <span class="who">${esc(me.name)} (${esc(me.role)})</span>
+      <span class="spacer"></span>
+      <button id="logout" type="button">Log out</button>
+    </header>`;
+}
+
+export function jobRow(): HTMLTableRowElement {
+  const tr = document.createElement("tr");
+  tr.innerHTML = `<td class="id"></td><td class="kind"></td><td class="status"></td><td class="progress"><progress></progress><span class="progress-text"></span></td><td class="summary"></td><td class="created"></td>`;
+  return tr;
+}
+
+export function fillRow(tr: HTMLTableRowElement, job: JobPublic): void {
+  tr.dataset.jobId = String(job.id);
+  tr.dataset.status = job.status;
+  const cell = (cls: string) => tr.querySelector<HTMLElement>(`td.${cls}`)!;
+  cell("id").textContent = String(job.id);
+  cell("kind").textContent = job.kind;
+  const status = cell("status");
+  status.textContent = job.cancel_requested && job.status === "running" ? "running (cancelling)" : job.status;
+  status.dataset.status = job.status;
+  status.title = job.error ?? "";
+  const bar = tr.querySelector("progress")!;
+  bar.max = Math.max(1, job.progress_total);
+  bar.value = Math.min(job.progress_done, bar.max);
+  tr.querySelector(".progress-text")!.textContent = progressText(job);
+  cell("summary").textContent = jobSummary(job);
+  cell("summary").title = JSON.stringify(job.params);
+  cell("created").textContent = when(job.created_at);
+  cell("created").title = job.created_at;
+}
+
+export function mountDashboard(root: HTMLElement, me: Me, logout: () => void): () => void {
+  root.innerHTML = `
+    ${headerHtml(me, "dashboard", `<a id="nav-annotate" href="#/annotate">Annotate</a>`)}
+    <main class="dashboard">
+      <div class="col">
+        <section id="jobs-panel" class="panel">
+          <div class="section-head">
+            <h2>Jobs</h2>
+            <span id="live" class="live" data-state="connecting">live</span>
+            <button id="auto-select" type="button" hidden>Follow newest</button>
+          </div>
+          <p id="jobs-status" class="muted"></p>
+          <div class="table-wrap jobs-wrap">
+            <table id="jobs">
+              <thead><tr><th>ID</th><th>Kind</th><th>Status</th><th>Progress</th><th>Policy / fabric</th><th>Created</th></tr></thead>
+              <tbody></tbody>
+            </table>
+          </div>
+        </section>
+        <section id="trial" class="panel"></section>
+      </div>
+      <div class="col">
+        <section id="viewer3d" class="panel"></section>
+        <section id="evaluations" class="panel"></section>
+        <section id="curves" class="panel"></section>
+      </div>
+    </main>`;
+  const q = <T extends HTMLElement>(s: string) => root.querySelector<T>(s)!;
+  const tbody = q("#jobs tbody");
+  const live = q("#live");
+  const jobsStatus = q("#jobs-status");
+  const autoButton = q<HTMLButtonElement>("#auto-select");
+  const viewer = new Viewer(q("#viewer3d"));
+  const trialView = new TrialView(q("#trial"), (trialId, stepIndex) => void viewer.replay(trialId, stepIndex));
+  const evaluations = new Evaluations(q("#evaluations"));
+  const curves = new Curves(q("#curves"));
+  const store = new JobStore();
+  const rows = new Map<number, HTMLTableRowElement>();
+  let selection: Selection | null = null;
+
+  function renderJobs(): void {
+    const jobs = store.list(MAX_ROWS);
+    const keep = new Set(jobs.map((j) => j.id));
+    for (const [id, tr] of rows) {
+      if (!keep.has(id)) {
+        tr.remove();
+        rows.delete(id);
+      }
+    }
+    let prev: HTMLTableRowElement | null = null;
+    for (const job of jobs) {
+      let tr = rows.get(job.id);
+      if (!tr) {
+        tr = jobRow();
+        rows.set(job.id, tr);
+      }
+      fillRow(tr, job);
+      tr.classList.toggle("selected", job.id === selection?.id);
+      const want: ChildNode | null = prev ? prev.nextSibling : tbody.firstChild;
+      if (want !== tr) tbody.insertBefore(tr, want);
+      prev = tr;
+    }
+    jobsStatus.textContent = jobs.length ? "" : "No jobs yet";
+  }
+
+  function select(next: Selection | null): void {
+    const changed = next?.id !== selection?.id;
+    selection = next;
+    autoButton.hidden = !selection?.manual;
+    for (const [id, tr] of rows) tr.classList.toggle("selected", id === selection?.id);
+    const job = selection ? (store.get(selection.id) ?? null) : null;
+    if (changed || job) trialView.setJob(job);
+    viewer.setJob(selection?.id ?? null);
+  }
+
+  function reselect(): void {
+    const next = pickJob(store.list(MAX_ROWS), selection);
+    if (next?.id !== selection?.id) select(next);
+  }
+
+  async function snapshot(): Promise<void> {
+    const token = store.beginSnapshot();
+    try {
+      const res = await getJson<ListOf<JobPublic>>("/api/jobs?limit=50");
+      store.applySnapshot(res.data, token);
+      renderJobs();
+      const sel = selection && store.get(selection.id);
+      if (sel) trialView.setJob(sel);
+      reselect();
+    } catch (e) {
+      jobsStatus.textContent = errorMessage(e);
+      jobsStatus.classList.add("error");
+    }
+  }
+
+  function onJob(job: JobPublic): void {
+    const before = store.get(job.id);
+    if (!store.applyEvent(job)) return;
+    renderJobs();
+    if (job.id === selection?.id) {
+      trialView.setJob(job);
+      if (job.worker_id !== before?.worker_id) void viewer.poll();
+    }
+    reselect();
+    if (job.status === "succeeded" && before?.status !== "succeeded") {
+      if (job.kind === "evaluate") void evaluations.load();
+      if (job.kind === "train") void curves.load();
+    }
+  }
+
+  tbody.addEventListener("click", (ev) => {
+    const tr = (ev.target as HTMLElement).closest<HTMLElement>("tr[data-job-id]");
+    if (tr) select({ id: Number(tr.dataset.jobId), manual: true });
+  });
+  autoButton.addEventListener("click", () => select(pickJob(store.list(MAX_ROWS), null)));
+  q("#logout").addEventListener("click", logout);
+
+  const closeEvents = openStream("/api/events", {
+    reconnectOnClose: () => true,
+    onOpen: () => void snapshot(), // (re)connected: catch up on what happened meanwhile
+    onEvent: (event, data) => {
+      if (event === "job") onJob(data as JobPublic);
+    },
+    onState: (state, detail) => {
+      live.dataset.state = state;
+      live.title = detail ?? "";
+      live.textContent = state === "open" ? "live" : state === "failed" ? "not live" : state;
+    },
+  });
+  void snapshot();
+  void viewer.start();
+  void evaluations.load();
+  void curves.load();
+
+  return () => {
+    closeEvents();
+    trialView.destroy();
+    viewer.stop();
+    curves.destroy();
+  };
+}

@@ -1,0 +1,32 @@
+// Small helpers for building HTML from server data: everything interpolated goes through esc().
+
+export function escapeHtml(s: string): string {
+  return s.replace(/[&<>"']/g, (ch) => `&#${ch.charCodeAt(0)};`);
+}
+
+/** Any value as escaped text; null and undefined as an en dash. */
+export function esc(v: unknown): string {
+  return v === null || v === undefined ? "–" : escapeHtml(String(v));
+}
+
+/** A fraction 0..1 as a percentage ("72.5%"); missing as an en dash. */
+export function pct(v: number | null | undefined, digits = 1): string {
+  return typeof v === "number" && Number.isFinite(v) ? `${(v * 100).toFixed(digits)}%` : "–";
+}
+
+export function num(v: number | null | undefined, digits: number): string {
+  return typeof v === "number" && Number.isFinite(v) ? v.toFixed(digits) : "–";
+}
+
+/** An ISO timestamp as local "YYYY-MM-DD HH:MM:SS". */
+export function when(iso: string | null | undefined): string {
+  if (!iso) return "–";
+  const d = new Date(iso);
+  if (Number.isNaN(d.getTime())) return iso;
+  const p = (n: number) => String(n).padStart(2, "0");
+  return `${d.getFullYear()}-${p(d.getMonth() + 1)}-${p(d.getDate())} ${p(d.getHours())}:${p(d.getMinutes())}:${p(d.getSeconds())}`;
+}
+
+export function errorMessage(e: unknown): string {
+  return e instanceof Error ? e.message : String(e);
+}

@@ -1,0 +1,69 @@
+// Drawing a step's images: the fabric at 256 px, and on the before image the two chosen points.
+import { loadImage } from "./api";
+
+/** Step images and action_px are in this many pixels a side. */
+export const IMAGE_PX = 256;
+export const LEFT_COLOUR = "rgb(0,200,0)";
+export const RIGHT_COLOUR = "rgb(220,0,0)";
+export const LINE_COLOUR = "rgba(255,212,0,0.9)";
+
+export interface Point {
+  x: number;
+  y: number;
+}
+
+/**
+ * The left and right points of action_px = [x_left, y_left, x_right, y_right] (256-px image
+ * pixels) on a canvas `canvasPx` wide; null unless there are four finite numbers.
+ */
+export function stepMarks(actionPx: unknown, canvasPx = IMAGE_PX): { left: Point; right: Point } | null {
+  if (!Array.isArray(actionPx) || actionPx.length < 4) return null;
+  const v = actionPx.slice(0, 4);
+  if (!v.every((n): n is number => typeof n === "number" && Number.isFinite(n))) return null;
+  const s = canvasPx / IMAGE_PX;
+  return { left: { x: v[0] * s, y: v[1] * s }, right: { x: v[2] * s, y: v[3] * s } };
+}
+
+export function drawMarks(ctx: CanvasRenderingContext2D, marks: { left: Point; right: Point }): void {
+  const { left, right } = marks;
+  ctx.strokeStyle = LINE_COLOUR;
+  ctx.lineWidth = 2;
+  ctx.beginPath();
+  ctx.moveTo(left.x, left.y);
+  ctx.lineTo(right.x, right.y);
+  ctx.stroke();
+  for (const [p, colour] of [
+    [left, LEFT_COLOUR],
+    [right, RIGHT_COLOUR],
+  ] as const) {
+    ctx.beginPath();
+    ctx.arc(p.x, p.y, 5, 0, 2 * Math.PI);
+    ctx.fillStyle = colour;
+    ctx.fill();
+    ctx.strokeStyle = "#fff";
+    ctx.lineWidth = 1.5;
+    ctx.stroke();
+  }
+}
+
+/**
+ * Fetch an image with the key and draw it; the before image gets the points. Marks the canvas
+ * data-loaded="1" when drawn, data-error with the reason when it could not be.
+ */
+export async function drawStepImage(canvas: HTMLCanvasElement, url: string, actionPx?: unknown): Promise<void> {
+  try {
+    const img = await loadImage(url);
+    const ctx = canvas.getContext("2d");
+    if (ctx) {
+      ctx.imageSmoothingEnabled = false;
+      ctx.drawImage(img, 0, 0, canvas.width, canvas.height);
+      const marks = actionPx === undefined ? null : stepMarks(actionPx, canvas.width);
+      if (marks) drawMarks(ctx, marks);
+    }
+    URL.revokeObjectURL(img.src);
+    canvas.dataset.loaded = "1";
+  } catch (e) {
+    canvas.dataset.error = e instanceof Error ? e.message : String(e);
+    canvas.title = canvas.dataset.error;
+  }
+}

@@ -1,0 +1,40 @@
+import { describe, expect, it } from "vitest";
+import { StepCache, stepFromEvent } from "./trialview";
+import type { StepEvent, StepPublic } from "./types";
+
+function step(id: number, index: number): StepPublic {
+  return {
+    id, index, status: "ok", coverage_before: 0.5, coverage_after: 0.6, action_px: [1, 2, 3, 4],
+    action_table_m: null, noise_px: null, reward: 0.1, peak_force_n: 3, travel_m: 0.1, stop_reason: "force",
+    error: null, timings_s: null, before_url: `/api/steps/${id}/before.png`, after_url: `/api/steps/${id}/after.png`,
+  };
+}
+
+describe("StepCache", () => {
+  it("keeps each step once, in operation order, whether it came live or fetched", () => {
+    const c = new StepCache();
+    expect(c.add(10, step(5, 1))).toBe(true);
+    expect(c.add(10, step(4, 0))).toBe(true);
+    expect(c.add(10, step(5, 1))).toBe(false); // the stream replays from the start on reconnect
+    expect(c.steps(10).map((s) => s.id)).toEqual([4, 5]);
+    expect(c.steps(99)).toEqual([]);
+  });
+
+  it("knows the trial of the newest step, for following a running job", () => {
+    const c = new StepCache();
+    expect(c.newestTrial()).toBeNull();
+    c.add(10, step(5, 1));
+    c.add(11, step(6, 0));
+    c.add(10, step(4, 0)); // an older step fetched later does not move the live view
+    expect(c.newestTrial()).toBe(11);
+  });
+});
+
+describe("stepFromEvent", () => {
+  it("splits the stream's extra fields off the step", () => {
+    const ev: StepEvent = { ...step(7, 2), trial_id: 3, trial_index: 0, step_id: 7 };
+    const { trialId, step: s } = stepFromEvent(ev);
+    expect(trialId).toBe(3);
+    expect(s).toEqual(step(7, 2));
+  });
+});

@@ -1,0 +1,75 @@
+import { afterEach, describe, expect, it, vi } from "vitest";
+import type { WorkerPublic } from "./types";
+import { NO_VIEWER, Viewer } from "./viewer";
+
+function w(id: string, job_id: number | null): WorkerPublic {
+  return { id, host: "cell", pid: 1, heartbeat_at: "", job_id, viewer_url: null, viewer_path: `/viewer/${id}/`, alive: true };
+}
+
+function json(body: unknown, status = 200): Response {
+  return new Response(JSON.stringify(body), { status, headers: { "content-type": "application/json" } });
+}
+
+describe("Viewer panel", () => {
+  afterEach(() => vi.unstubAllGlobals());
+
+  it("keeps the iframe while the same worker stays chosen, swaps it when another is", async () => {
+    let workers = [w("a", 3)];
+    const calls: string[] = [];
+    vi.stubGlobal("fetch", async (url: string, init?: RequestInit) => {
+      calls.push(`${init?.method ?? "GET"} ${url}`);
+      if (url === "/api/viewer/session") return new Response(null, { status: 204 });
+      return json({ data: workers, count: workers.length });
+    });
+    const section = document.createElement("section");
+    const v = new Viewer(section);
+    await v.start();
+    v.stop();
+    expect(calls[0]).toBe("POST /api/viewer/session");
+    const first = section.querySelector<HTMLIFrameElement>("iframe#viewer")!;
+    expect(first.getAttribute("src")).toBe("/viewer/a/");
+    expect(section.querySelector("#viewer-status")!.textContent).toBe("Worker a (running job 3)");
+
+    workers = [w("b", null), w("a", null)];
+    await v.poll();
+    expect(section.querySelector("iframe#viewer")).toBe(first); // not reloaded
+    expect(section.querySelector("#viewer-status")!.textContent).toBe("Worker a (idle)");
+
+    workers = [w("b", 9), w("a", null)];
+    v.setJob(9);
+    await v.poll();
+    const second = section.querySelector<HTMLIFrameElement>("iframe#viewer")!;
+    expect(second).not.toBe(first);
+    expect(second.getAttribute("src")).toBe("/viewer/b/");
+    expect(section.querySelectorAll("iframe")).toHaveLength(1);
+
+    workers = [];
+    await v.poll();
+    expect(section.querySelector("iframe")).toBeNull();
+    expect(section.querySelector("#viewer-status")!.textContent).toBe(NO_VIEWER);
+  });
+
+  it("asks the shown worker to replay and says so, or shows the server's refusal", async () => {
+    const bodies: unknown[] = [];
+    let refuse = false;
+    vi.stubGlobal("fetch", async (url: string, init?: RequestInit) => {
+      if (url === "/api/workers") return json({ data: [w("a", 3)], count: 1 });
+      bodies.push([url, JSON.parse(String(init?.body))]);
+      return refuse ? json({ detail: "worker a is busy" }, 409) : json({ worker_id: "a", trial_id: 5, step_index: 2, frames: 30 }, 202);
+    });
+    const section = document.createElement("section");
+    const v = new Viewer(section);
+    await v.poll();
+    await v.replay(5, 2);
+    expect(bodies).toEqual([["/api/workers/a/replay", { trial_id: 5, step_index: 2 }]]);
+    const status = section.querySelector("#viewer-status")!;
+    expect(status.textContent).toBe("Replaying trial 5 step 2");
+    await v.poll(); // the 5-second poll does not wipe the message
+    expect(status.textContent).toBe("Replaying trial 5 step 2");
+    refuse = true;
+    await v.replay(5, null);
+    expect(bodies[1]).toEqual(["/api/workers/a/replay", { trial_id: 5, step_index: null }]);
+    expect(status.textContent).toBe("worker a is busy");
+    expect(status.classList.contains("error")).toBe(true);
+  });
+});

@@ -1,0 +1,147 @@
+// The 3D viewer panel: an iframe on a worker's viewer, chosen by the selected job.
+import { ApiError, getJson, postJson, send } from "./api";
+import { errorMessage } from "./html";
+import type { ListOf, ReplayResponse, WorkerPublic } from "./types";
+
+export const NO_VIEWER = "No worker with a 3D viewer is running";
+const POLL_MS = 5000;
+
+function usable(w: WorkerPublic): boolean {
+  return w.alive && !!w.viewer_path;
+}
+
+/**
+ * The worker to show: the one running the selected job, else the one already shown while it
+ * stays usable (the iframe does not reload), else the first alive worker with a viewer.
+ */
+export function chooseWorker(
+  workers: WorkerPublic[],
+  selectedJobId: number | null,
+  currentId: string | null = null,
+): WorkerPublic | null {
+  const ok = workers.filter(usable);
+  return (
+    (selectedJobId !== null ? ok.find((w) => w.job_id === selectedJobId) : undefined) ??
+    ok.find((w) => w.id === currentId) ??
+    ok[0] ??
+    null
+  );
+}
+
+export function workerLabel(w: WorkerPublic | null): string {
+  if (!w) return NO_VIEWER;
+  return w.job_id !== null ? `Worker ${w.id} (running job ${w.job_id})` : `Worker ${w.id} (idle)`;
+}
+
+export function replayLabel(trialId: number, stepIndex: number | null): string {
+  return stepIndex === null ? `Replaying trial ${trialId}` : `Replaying trial ${trialId} step ${stepIndex}`;
+}
+
+export class Viewer {
+  private worker: WorkerPublic | null = null;
+  private jobId: number | null = null;
+  private timer = 0;
+  private frame: HTMLIFrameElement | null = null;
+  private readonly status: HTMLElement;
+  private readonly holder: HTMLElement;
+  /** a replay message or an error stays until the worker shown changes */
+  private note: { text: string; error: boolean } | null = null;
+  private inflight: Promise<void> | null = null;
+  private again = false;
+
+  constructor(private readonly section: HTMLElement) {
+    section.innerHTML = `
+      <h2>3D viewer</h2>
+      <p id="viewer-status" role="status">Looking for workers…</p>
+      <div class="viewer-frame"></div>`;
+    this.status = section.querySelector("#viewer-status")!;
+    this.holder = section.querySelector(".viewer-frame")!;
+  }
+
+  async start(): Promise<void> {
+    // The session cookie lets the iframe (which cannot send the key header) reach /viewer/.
+    await send("POST", "/api/viewer/session").catch((e) => this.say(`Viewer session: ${errorMessage(e)}`, true));
+    await this.poll();
+    this.timer = window.setInterval(() => void this.poll(), POLL_MS);
+  }
+
+  stop(): void {
+    window.clearInterval(this.timer);
+  }
+
+  setJob(jobId: number | null): void {
+    if (jobId === this.jobId) return;
+    this.jobId = jobId;
+    void this.poll();
+  }
+
+  /** Fetch the workers and show the chosen one; a call during a fetch makes one more after it. */
+  poll(): Promise<void> {
+    if (this.inflight) {
+      this.again = true;
+      return this.inflight;
+    }
+    this.inflight = (async () => {
+      do {
+        this.again = false;
+        try {
+          const res = await getJson<ListOf<WorkerPublic>>("/api/workers");
+          this.show(chooseWorker(res.data, this.jobId, this.worker?.id ?? null));
+        } catch (e) {
+          this.say(`Workers: ${errorMessage(e)}`, true);
+        }
+      } while (this.again);
+    })().finally(() => {
+      this.inflight = null;
+    });
+    return this.inflight;
+  }
+
+  private show(w: WorkerPublic | null): void {
+    const changed = w?.id !== this.worker?.id || w?.job_id !== this.worker?.job_id;
+    if (changed) this.note = null;
+    this.worker = w;
+    if (!w) {
+      this.frame?.remove();
+      this.frame = null;
+    } else if (!this.frame || this.frame.dataset.workerId !== w.id || this.frame.getAttribute("src") !== w.viewer_path) {
+      this.frame?.remove();
+      this.frame = document.createElement("iframe");
+      this.frame.id = "viewer";
+      this.frame.title = "3D viewer";
+      this.frame.dataset.workerId = w.id;
+      this.frame.src = w.viewer_path!;
+      this.holder.append(this.frame);
+    }
+    this.section.dataset.workerId = w?.id ?? "";
+    if (this.note) this.say(this.note.text, this.note.error);
+    else this.say(workerLabel(w));
+  }
+
+  private say(text: string, error = false): void {
+    this.status.textContent = text;
+    this.status.classList.toggle("error", error);
+  }
+
+  /** Ask the shown worker to replay a trial (stepIndex null) or one of its operations. */
+  async replay(trialId: number, stepIndex: number | null): Promise<void> {
+    if (!this.worker) await this.poll();
+    const w = this.worker;
+    if (!w) {
+      this.note = { text: NO_VIEWER, error: true };
+      this.say(NO_VIEWER, true);
+      return;
+    }
+    try {
+      const res = await postJson<ReplayResponse>(`/api/workers/${encodeURIComponent(w.id)}/replay`, {
+        trial_id: trialId,
+        step_index: stepIndex,
+      });
+      this.note = { text: replayLabel(res.trial_id ?? trialId, res.step_index ?? stepIndex), error: false };
+      this.section.scrollIntoView?.({ behavior: "smooth", block: "nearest" });
+    } catch (e) {
+      this.note = { text: e instanceof ApiError ? e.message : errorMessage(e), error: true };
+    }
+    this.say(this.note.text, this.note.error);
+  }
+}

@@ -1,0 +1,163 @@
+"""The viser scene of the cell: built from the MuJoCo model, posed from the simulator's joints,
+paced, bound to loopback; the replay records it plays."""
+
+from __future__ import annotations
+
+import socket
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from flatcell.cell import Action
+from flatcell.perception import perceive
+from sim.arms import ARMS, JOINTS
+from sim.cell import SimCell
+from sim.meshes import box, capsule, cylinder
+from sim.replay import Frame, ReplayRecorder, interpolate, load_frames
+from sim.viewer import CellViewer, ReplayClip, _Player
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture(scope="module")
+def viewer() -> Iterator[CellViewer]:
+    v = CellViewer(host="127.0.0.1", port=free_port(), fps=30.0)
+    yield v
+    v.close()
+
+
+def test_primitive_meshes_have_the_geoms_sizes() -> None:
+    v, f = box(np.array([0.1, 0.2, 0.3]))
+    assert np.allclose(v.max(axis=0), [0.1, 0.2, 0.3]) and len(f) == 12
+    v, f = cylinder(0.05, 0.2)
+    assert np.isclose(np.linalg.norm(v[:, :2], axis=1).max(), 0.05)
+    assert np.allclose([v[:, 2].min(), v[:, 2].max()], [-0.2, 0.2])
+    v, _ = capsule(0.05, 0.2)  # the caps add the radius at each end
+    assert np.allclose([v[:, 2].min(), v[:, 2].max()], [-0.25, 0.25], atol=1e-6)
+    assert f.max() < len(cylinder(0.05, 0.2)[0])
+
+
+def test_arms_are_posed_from_the_simulators_joints(viewer: CellViewer, cell: SimCell) -> None:
+    cell.reset(5000, "I", "buckles")
+    cell.hover(Action(left=(110.0, 128.0), right=(150.0, 128.0)))  # arms away from home
+    viewer.draw(Frame.from_cell(cell))
+    for side in ARMS:
+        for link in ["base", *[f"link{i + 1}" for i in range(len(JOINTS))]]:
+            body = cell.model.body(f"{side}_{link}_vis").id
+            handle = viewer.links[f"{side}_{link}"]
+            assert np.allclose(handle.position, cell.data.xpos[body], atol=1e-5), (side, link)
+            assert abs(abs(float(np.dot(handle.wxyz, cell.data.xquat[body]))) - 1) < 1e-5
+        assert np.allclose(viewer.pads[side].position, cell.pad_position(side), atol=1e-6)
+    assert np.allclose(viewer.cloth.vertices, cell.cloth(), atol=1e-6)
+    assert len(viewer.cloth.vertices) == cell.nvert
+
+
+def test_frames_are_copied_only_when_due(viewer: CellViewer, cell: SimCell) -> None:
+    cell.reset(5001, "I", "buckles")
+    viewer._latest = None
+    captured = 0
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 0.25:  # a tight loop, as the physics steps call it
+        before = viewer._last_capture
+        viewer.on_frame(cell)
+        captured += viewer._last_capture != before
+    assert 5 <= captured <= 10  # ~30 Hz over 0.25 s, however often it was called
+
+
+def test_an_operation_is_recorded_and_replays(cell: SimCell, tmp_path: Path) -> None:
+    obs = cell.reset(5002, "I", "buckles")
+    seen = perceive(obs.image, full_area_px=cell.full_area_px)
+    c = seen.candidates
+    cell.start_recording(10.0)
+    out = cell.execute(Action(left=tuple(map(float, c.left[len(c.left) // 2])),
+                              right=tuple(map(float, c.right[len(c.right) // 2]))))
+    rec = cell.stop_recording()
+    assert out.ok and isinstance(rec, ReplayRecorder) and rec.usable
+    phases = [f.phase for f in rec.frames]
+    for phase in ("start", "press", "pull", "release", "settle", "idle"):
+        assert phase in phases
+    assert max(f.force_n for f in rec.frames) > 1.0  # the force rose while pulling
+    times = np.array([f.t for f in rec.frames])
+    assert np.all(np.diff(times) >= 0)
+    # A few frames per simulated second, plus the phase changes.
+    assert len(rec.frames) <= 10 * times[-1] + 12
+    path = tmp_path / "step0.npz"
+    rec.save(path)
+    assert path.stat().st_size < 150_000
+    back = load_frames(path)
+    assert len(back) == len(rec.frames)
+    assert np.allclose(back[-1].cloth, cell.cloth(), atol=1e-6)
+    assert np.allclose(back[3].q["left"], rec.frames[3].q["left"])
+    # The player takes the recorded time, and time for moves that took none.
+    player = _Player([ReplayClip(back, "trial 1 step 0")])
+    assert player.duration >= times[-1] - times[0]
+    steps = 0
+    while player.advance(1 / 30) is not None:
+        steps += 1
+    assert steps == pytest.approx(player.duration * 30, abs=2)
+
+
+def test_interpolation_is_linear_between_frames() -> None:
+    n = 4
+    a = Frame(0.0, np.zeros((n, 3), np.float32), {s: np.zeros(6, np.float32) for s in ARMS},
+              np.zeros((2, 3), np.float32), 0.0, "pull")
+    b = Frame(1.0, np.ones((n, 3), np.float32), {s: np.ones(6, np.float32) for s in ARMS},
+              np.ones((2, 3), np.float32), 2.0, "pull")
+    m = interpolate(a, b, 0.25)
+    assert m.t == 0.25 and np.allclose(m.cloth, 0.25) and m.force_n == 0.5
+    assert np.allclose(m.q["right"], 0.25)
+
+
+def test_the_pn_map_lies_where_the_camera_saw_it(viewer: CellViewer, cell: SimCell) -> None:
+    obs = cell.reset(5000, "I", "buckles")
+    cal = obs.calibration
+    viewer.show_decision(cal, action_px=np.array([100.0, 128, 156, 128]), pn_map=np.eye(64))
+    pn = viewer._pn
+    assert pn is not None and pn.visible
+    rot = np.empty(9)
+    mujoco.mju_quat2Mat(rot, np.asarray(pn.wxyz, float))
+    rot = rot.reshape(3, 3)
+    # The texture's top-left corner (local −x/2, +y/2) is where pixel (−½, −½) meets the table.
+    corner = np.asarray(pn.position) + rot @ np.array([-pn.render_width / 2,
+                                                       pn.render_height / 2, 0.0])
+    expected = cal.pixel_to_table(np.array([[-0.5, -0.5]]))[0]
+    assert np.allclose(corner[:2], expected[:2], atol=1e-6)
+    # And the chosen points sit over the table points of the action.
+    left = cal.pixel_to_table(np.array([[100.0, 128.0]]))[0]
+    assert np.allclose(viewer.chosen["left"].position[:2], left[:2], atol=1e-6)
+    viewer.show_decision(cal, action_px=np.array([100.0, 128, 156, 128]))
+    assert not pn.visible  # a policy without a map hides the last one
+
+
+def _listening_addresses(port: int) -> set[str]:
+    out = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            addr, _, hexport = local.partition(":")
+            if state == "0A" and int(hexport, 16) == port:
+                out.add(addr)
+    return out
+
+
+def test_the_viewer_listens_on_loopback_only(viewer: CellViewer) -> None:
+    assert _listening_addresses(viewer.port) == {"0100007F"}  # 127.0.0.1, nothing else
+    with socket.create_connection(("127.0.0.1", viewer.port), timeout=2):
+        pass
+    others = {ip for *_, (ip, *_) in socket.getaddrinfo(socket.gethostname(), None,
+                                                         socket.AF_INET)} - {"127.0.0.1"}
+    for ip in (ip for ip in others if not ip.startswith("127.")):  # its own addresses refuse
+        with pytest.raises(OSError):
+            socket.create_connection((ip, viewer.port), timeout=2).close()
