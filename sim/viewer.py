@@ -131,8 +131,8 @@ class CellViewer:
     def _build_scene(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         scene = self.server.scene
         scene.set_up_direction("+z")
-        self.server.initial_camera.position = (0.0, -1.0, 0.85)
-        self.server.initial_camera.look_at = (0.0, 0.0, 0.08)
+        self.server.initial_camera.position = (0.0, -0.74, 0.66)
+        self.server.initial_camera.look_at = (0.0, 0.06, 0.0)
         scene.add_light_ambient("/light/ambient", intensity=0.6)
         scene.add_light_directional("/light/key", intensity=1.6, position=(0.9, -0.7, 1.3))
         # Fixed geometry (table, frame): one node per geom, in world coordinates.
@@ -183,6 +183,7 @@ class CellViewer:
 
     def _build_gui(self) -> None:
         gui = self.server.gui
+        gui.configure_theme(control_width="small", show_share_button=False)
         self.gui_status = gui.add_markdown("**Idle**: waiting for a job")
         self.gui_phase = gui.add_markdown("")
         gui.add_markdown("Internal force (target 2.5 N)")

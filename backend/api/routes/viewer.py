@@ -188,5 +188,5 @@ async def viewer_ws(websocket: WebSocket, worker_id: str, path: str = "") -> Non
                                      websockets.WebSocketException, RuntimeError):
                 await t
         await upstream.close()
-        with contextlib.suppress(RuntimeError):
+        with contextlib.suppress(RuntimeError, WebSocketDisconnect):  # the browser left first
             await websocket.close()

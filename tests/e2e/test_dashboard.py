@@ -1,0 +1,119 @@
+"""A supervisor watches a flatten job in real headless Chromium: the jobs table and the trial
+view follow the worker live, the embedded viser view draws the cell, a stored operation replays
+in 3-D; a demonstrator is kept out."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import cv2
+import httpx
+import numpy as np
+import pytest
+from playwright.sync_api import Browser, Page, expect
+
+from backend.main import FRONTEND_DIST
+from flatcell.config import Settings
+from tests.e2e.browser import chromium
+from tests.worker.helpers import start_worker, stop, wait_for
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
+
+LIVE_MS = 90_000  # a CPU worker: start-up, then ~3 s per trial
+TRIALS = 4
+
+
+def log_in(browser: Browser, server: str, key: str) -> Page:
+    page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    page.goto(server)
+    page.fill("#key", key)
+    page.press("#key", "Enter")
+    return page
+
+
+def table_and_cloth(png: bytes) -> tuple[float, float]:
+    """Fractions of the view's lower middle (under viser's panel) that are dark table and
+    bright cloth: an empty or unloaded canvas is all one colour."""
+    img = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
+    h, w = img.shape
+    crop = img[int(0.4 * h): int(0.8 * h), int(0.3 * w): int(0.7 * w)]
+    return float((crop < 70).mean()), float((crop > 170).mean())
+
+
+def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ignore[no-untyped-def]
+        server: str, keys, settings: Settings, tmp_path: Path) -> None:
+    assert (FRONTEND_DIST / "index.html").exists(), "build the frontend first: make build"
+    log = tmp_path / "worker.log"
+    worker = start_worker(settings, log=log)
+    try:
+        with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
+                chromium() as browser:
+            wait_for(lambda: any(w["alive"] and w["viewer_path"]
+                                 for w in sup.get("/api/workers").json()["data"]),
+                     60, "the worker's viewer")
+            page = log_in(browser, server, keys.supervisor)
+            expect(page).to_have_url(re.compile(r"#/dashboard$"))
+            frame = page.locator("section#viewer3d iframe#viewer")
+            expect(frame).to_have_attribute("src", re.compile(r"^/viewer/[^/]+/$"))
+            expect(page.locator("#live")).to_have_attribute("data-state", "open")
+            page.evaluate("window.__sameDocument = true")  # gone if the page reloads
+
+            r = sup.post("/api/jobs", json={"kind": "flatten", "params": {
+                "policy": "random", "trials": TRIALS, "max_ops": 3, "seed_start": 40}})
+            assert r.status_code == 202, r.text
+            job_id = r.json()["id"]
+            row = page.locator(f'table#jobs tr[data-job-id="{job_id}"]')
+            expect(row.locator("td.progress")).to_have_text(f"0/{TRIALS}")
+            expect(row.locator("td.status")).to_have_text("running", timeout=LIVE_MS)
+            # The trial view follows the running job: a step arrives with both images drawn.
+            first_step = page.locator("section#trial div.step").first
+            expect(first_step.locator('canvas.before[data-loaded="1"]')).to_be_visible(
+                timeout=LIVE_MS)
+            expect(first_step.locator('canvas.after[data-loaded="1"]')).to_be_visible()
+            expect(row.locator("td.progress")).to_have_text(re.compile(rf"^[1-{TRIALS - 1}]/{TRIALS}$"),
+                                                            timeout=LIVE_MS)
+            expect(row.locator("td.status")).to_have_text("succeeded", timeout=LIVE_MS)
+            expect(row.locator("td.progress")).to_have_text(f"{TRIALS}/{TRIALS}")
+            assert page.evaluate("window.__sameDocument") is True, "the page reloaded"
+
+            trials = sup.get(f"/api/jobs/{job_id}/trials").json()["data"]
+            assert len(trials) == TRIALS
+            expect(page.locator("section#trial tr[data-trial-id]")).to_have_count(TRIALS)
+            shown = int(page.locator("section#trial tr.selected").get_attribute(
+                "data-trial-id") or 0)
+            ops = next(t["operations"] for t in trials if t["id"] == shown)
+            expect(page.locator("section#trial div.step")).to_have_count(ops)
+
+            # The embedded viser view draws the cell with the cloth in the middle.
+            page.wait_for_timeout(1500)
+            png = frame.screenshot()
+            (tmp_path / "viewer.png").write_bytes(png)
+            dark, bright = table_and_cloth(png)
+            assert dark > 0.2 and bright > 0.03, \
+                f"no cloth on the table ({dark:.2f} dark, {bright:.2f} bright): {tmp_path}/viewer.png"
+
+            # Replay the shown step in 3-D: the worker's viewer says so, then finishes it.
+            button = page.locator("section#trial button.replay").first
+            step_index = button.get_attribute("data-step-index")
+            button.click()
+            expect(page.locator("#viewer-status")).to_have_text(
+                f"Replaying trial {shown} step {step_index}")
+            banner = page.frame_locator("iframe#viewer").get_by_text(
+                re.compile(rf"trial {shown} step {step_index}"))
+            expect(banner).to_be_visible(timeout=20_000)
+            expect(banner).to_be_hidden(timeout=30_000)
+            assert f"replaying trial {shown}" in log.read_text()
+    finally:
+        stop(worker)
+
+
+def test_a_demonstrator_has_no_dashboard(server: str, keys) -> None:  # type: ignore[no-untyped-def]
+    with chromium() as browser:
+        page = log_in(browser, server, keys.demonstrator)
+        expect(page).to_have_url(re.compile(r"#/annotate$"))
+        expect(page.locator("#nav-dashboard")).to_have_count(0)
+        page.goto(server + "/#/dashboard")
+        expect(page.locator("#forbidden")).to_have_text("The dashboard is for supervisors")
+        expect(page.locator("#jobs")).to_have_count(0)
+        assert page.request.post(server + "/api/viewer/session").status == 401  # no key header
