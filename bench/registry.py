@@ -36,10 +36,17 @@ def _policy(quick: bool) -> dict[str, Any]:
     return run(quick=quick)
 
 
+def _viewer(quick: bool) -> dict[str, Any]:
+    from bench.viewer import run
+
+    return run(quick=quick)
+
+
 BENCHES: dict[str, Callable[[bool], dict[str, Any]]] = {
     "policy": _policy,
     "queue": _queue,
     "annotate": _annotate,
     "task": _task,
     "sim": _sim,
+    "viewer": _viewer,
 }

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -472,7 +473,9 @@ def bench(
 
     if name not in registry.BENCHES:
         _fail(f"unknown benchmark {name!r}; choose from {sorted(registry.BENCHES)}")
-    figures = registry.BENCHES[name](quick)
+    # What the parts print (viser's banner, say) goes to stderr: stdout carries the figures.
+    with contextlib.redirect_stdout(sys.stderr):
+        figures = registry.BENCHES[name](quick)
     if as_json:
         sys.stdout.write(json.dumps(figures) + "\n")
     else:

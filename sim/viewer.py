@@ -106,7 +106,8 @@ class CellViewer:
         self.kin = DualArmKinematics()
         self._lock = threading.Lock()
         self._latest: Frame | None = None
-        self._last_capture = 0.0
+        self._next_capture = 0.0
+        self.frames_captured = 0
         self._last_phase = ""
         self._player: _Player | None = None
         self._pn: viser.ImageHandle | None = None
@@ -120,6 +121,7 @@ class CellViewer:
         self._build_scene(model, data)
         self._build_gui()
         self._stop = threading.Event()
+        self._fresh = threading.Event()  # a captured frame waits to be drawn
         self._thread = threading.Thread(target=self._publish, name="viewer", daemon=True)
         self._thread.start()
 
@@ -209,12 +211,16 @@ class CellViewer:
     def on_frame(self, cell: Any) -> None:
         """The cell's frame hook: copy the state when a frame is due (cheap otherwise)."""
         now = time.monotonic()
-        if now - self._last_capture < self.period and cell.phase == self._last_phase:
+        if now < self._next_capture and cell.phase == self._last_phase:
             return
-        self._last_capture, self._last_phase = now, cell.phase
+        if now >= self._next_capture:  # on a fixed grid, so the hook's own period does not add up
+            self._next_capture = max(self._next_capture + self.period, now)
+        self._last_phase = cell.phase
+        self.frames_captured += 1
         frame = Frame.from_cell(cell)
         with self._lock:
             self._latest = frame
+        self._fresh.set()
 
     def show_status(self, *, job_id: int | None, kind: str = "", trial: int | None = None,
                     step: int | None = None, coverage: float | None = None,
@@ -369,7 +375,11 @@ class CellViewer:
 
     def _publish(self) -> None:
         last = time.monotonic()
-        while not self._stop.wait(self.period):
+        while not self._stop.is_set():
+            # Draw each captured frame as it comes (capture is paced at fps), else tick at fps
+            # for replays: two free-running 30 Hz clocks would drop every few frames.
+            self._fresh.wait(self.period)
+            self._fresh.clear()
             now = time.monotonic()
             dt, last = now - last, now
             if self.paused:
@@ -400,5 +410,6 @@ class CellViewer:
 
     def close(self) -> None:
         self._stop.set()
+        self._fresh.set()
         self._thread.join(timeout=2)
         self.server.stop()

@@ -63,13 +63,17 @@ def test_arms_are_posed_from_the_simulators_joints(viewer: CellViewer, cell: Sim
 def test_frames_are_copied_only_when_due(viewer: CellViewer, cell: SimCell) -> None:
     cell.reset(5001, "I", "buckles")
     viewer._latest = None
-    captured = 0
+    before = viewer.frames_captured
     t0 = time.monotonic()
-    while time.monotonic() - t0 < 0.25:  # a tight loop, as the physics steps call it
-        before = viewer._last_capture
+    while time.monotonic() - t0 < 0.5:  # a tight loop, as the physics steps call it
         viewer.on_frame(cell)
-        captured += viewer._last_capture != before
-    assert 5 <= captured <= 10  # ~30 Hz over 0.25 s, however often it was called
+    assert 14 <= viewer.frames_captured - before <= 17  # 30 Hz over 0.5 s, however often called
+    before = viewer.frames_captured
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 0.5:  # called every 12 ms: still 30 Hz on average
+        viewer.on_frame(cell)
+        time.sleep(0.012)
+    assert 13 <= viewer.frames_captured - before <= 17
 
 
 def test_an_operation_is_recorded_and_replays(cell: SimCell, tmp_path: Path) -> None:
