@@ -1,5 +1,6 @@
-# flatcell on one machine: the API on :8000 and a worker (simulated cell), sharing one data
-# volume (SQLite database, images, simulator states). Scale workers: --scale worker=2.
+# flatcell on one machine: the API on :8000 (which also proxies the workers' 3-D views) and a
+# worker (simulated cell), sharing one data volume (SQLite database, images, simulator states,
+# replay records). Scale workers: --scale worker=2.
 # `docker compose --profile postgres up` runs it on PostgreSQL instead (set the URL below).
 name: flatcell
 
@@ -30,6 +31,11 @@ services:
     environment:
       FLATCELL_DATA_DIR: /data
       MUJOCO_GL: egl
+      # The 3-D viewer (viser) listens on the compose network only: no port is published.
+      # Browsers reach it through the API's /viewer/{worker}/ proxy, which checks the
+      # supervisor key; the worker advertises its container hostname to the API.
+      FLATCELL_VISER_HOST: 0.0.0.0
+      FLATCELL_VISER_PORT: "8080"
       # FLATCELL_DATABASE_URL: postgresql+psycopg://flatcell:flatcell@postgres/flatcell
     volumes:
       - flatcell-data:/data

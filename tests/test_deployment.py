@@ -31,3 +31,13 @@ def test_compose_api_uses_the_data_volume_and_health_endpoint() -> None:
     assert worker["command"] == ["flatcell", "worker"]
     assert "flatcell-data:/data" in worker["volumes"]  # the same volume as the API
     assert worker["depends_on"]["api"]["condition"] == "service_healthy"
+
+
+def test_compose_keeps_the_unauthenticated_viewer_off_the_host() -> None:
+    compose = YAML(typ="safe").load((ROOT / "docker-compose.yml").read_text())
+    worker = compose["services"]["worker"]
+    # viser has no authentication: reachable on the compose network (for the API's proxy),
+    # never published on the host.
+    assert worker["environment"]["FLATCELL_VISER_HOST"] == "0.0.0.0"
+    assert "ports" not in worker
+    assert compose["services"]["api"]["ports"] == ["8000:8000"]
