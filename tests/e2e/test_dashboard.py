@@ -45,19 +45,22 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
         server: str, keys, settings: Settings, tmp_path: Path) -> None:
     assert (FRONTEND_DIST / "index.html").exists(), "build the frontend first: make build"
     log = tmp_path / "worker.log"
-    worker = start_worker(settings, log=log)
+    worker = None
     try:
         with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
                 chromium() as browser:
-            wait_for(lambda: any(w["alive"] and w["viewer_path"]
-                                 for w in sup.get("/api/workers").json()["data"]),
-                     60, "the worker's viewer")
             page = log_in(browser, server, keys.supervisor)
             expect(page).to_have_url(re.compile(r"#/dashboard$"))
-            frame = page.locator("section#viewer3d iframe#viewer")
-            expect(frame).to_have_attribute("src", re.compile(r"^/viewer/[^/]+/$"))
-            expect(page.locator("#live")).to_have_attribute("data-state", "open")
             page.evaluate("window.__sameDocument = true")  # gone if the page reloads
+            expect(page.locator("#viewer-status")).to_have_text(
+                "No worker with a 3D viewer is running")
+            expect(page.locator("#table2 tbody")).to_have_text("No rows")
+            worker = start_worker(settings, log=log)
+            # The worker registers its viewer; the panel finds it without a reload.
+            frame = page.locator("section#viewer3d iframe#viewer")
+            expect(frame).to_have_attribute("src", re.compile(r"^/viewer/[^/]+/$"),
+                                            timeout=60_000)
+            expect(page.locator("#live")).to_have_attribute("data-state", "open")
 
             r = sup.post("/api/jobs", json={"kind": "flatten", "params": {
                 "policy": "random", "trials": TRIALS, "max_ops": 3, "seed_start": 40}})
@@ -104,8 +107,29 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             expect(banner).to_be_visible(timeout=20_000)
             expect(banner).to_be_hidden(timeout=30_000)
             assert f"replaying trial {shown}" in log.read_text()
+
+            # An evaluation lands in Table 2 and Figure 14 when it ends; the filters narrow them.
+            r = sup.post("/api/jobs", json={"kind": "evaluate", "params": {
+                "policies": ["random", "wrinkle"], "fabrics": ["I", "II"], "seeds": 1,
+                "max_ops": 1}})
+            assert r.status_code == 202, r.text
+            row = page.locator(f'table#jobs tr[data-job-id="{r.json()["id"]}"]')
+            expect(row.locator("td.status")).to_have_text("succeeded", timeout=LIVE_MS)
+            table2 = page.locator("table#table2 tbody tr[data-policy]")
+            expect(table2).to_have_count(2)
+            expect(table2.locator("td.trials")).to_have_text(["2", "2"])
+            fabrics = page.locator("table#by-fabric thead th[data-fabric]")
+            expect(fabrics).to_have_text(["I", "II"])
+            page.select_option("#filter-fabric", "II")
+            expect(fabrics).to_have_text(["II"])
+            expect(table2.locator("td.trials")).to_have_text(["1", "1"])
+            page.select_option("#filter-policy", "wrinkle")
+            expect(table2).to_have_count(1)
+            expect(table2.locator("td.policy")).to_have_text("wrinkle")
+            assert page.evaluate("window.__sameDocument") is True, "the page reloaded"
     finally:
-        stop(worker)
+        if worker is not None:
+            stop(worker)
 
 
 def test_a_demonstrator_has_no_dashboard(server: str, keys) -> None:  # type: ignore[no-untyped-def]
