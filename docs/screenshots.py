@@ -69,7 +69,7 @@ def main() -> None:
                                  pn_epochs=8, an_epochs=8, proj_from_epoch=4))
             wait_job(api, submit(api, "evaluate", policies=["random", "wrinkle", "learned/demo@1"],
                                  fabrics=["I", "II"], seeds=3, max_ops=4))
-            flatten = submit(api, "flatten", policy="learned/demo@1", trials=6, max_ops=6,
+            flatten = submit(api, "flatten", policy="learned/demo@1", trials=30, max_ops=6,
                              seed_start=70)
             with chromium() as browser:
                 page = browser.new_page(viewport={"width": 1500, "height": 1250})
@@ -88,7 +88,10 @@ def main() -> None:
                 viewer.evaluate("k => fetch('/api/viewer/session', {method: 'POST', "
                                 "headers: {'X-API-Key': k}})", key)
                 viewer.goto(BASE + str(worker))
-                viewer.wait_for_timeout(6000)
+                viewer.wait_for_timeout(8000)  # the scene loads and fades in
+                # Catch a pull: the force line and its label are drawn only then.
+                viewer.wait_for_function("() => document.body.innerText.includes('Phase: pull')",
+                                         polling="raf", timeout=120_000)
                 viewer.screenshot(path=str(ROOT / "docs" / "viewer.png"))
             api.post(f"/api/jobs/{flatten}/cancel")
     finally:

@@ -11,6 +11,9 @@ import numpy as np
 Mesh = tuple[np.ndarray, np.ndarray]  # (V, 3) float32 vertices, (F, 3) uint32 faces
 
 
+PLANE_HALF_THICKNESS_M = 0.001
+
+
 def box(half: np.ndarray) -> Mesh:
     hx, hy, hz = (float(v) for v in half)
     v = np.array([[x, y, z] for x in (-hx, hx) for y in (-hy, hy) for z in (-hz, hz)], np.float32)
@@ -49,8 +52,10 @@ def capsule(radius: float, half_length: float, segments: int = 16, cap_rings: in
 def geom_mesh(model: mujoco.MjModel, geom: int) -> Mesh | None:
     """The geom's mesh in its own frame, or None for types not drawn (meshes, heightfields)."""
     kind, size = int(model.geom_type[geom]), model.geom_size[geom]
-    if kind == mujoco.mjtGeom.mjGEOM_PLANE:
-        return box(np.array([size[0], size[1], 0.001]))
+    if kind == mujoco.mjtGeom.mjGEOM_PLANE:  # a thin slab whose top face is the plane
+        v, f = box(np.array([size[0], size[1], PLANE_HALF_THICKNESS_M]))
+        v[:, 2] -= PLANE_HALF_THICKNESS_M
+        return v, f
     if kind == mujoco.mjtGeom.mjGEOM_BOX:
         return box(size)
     if kind == mujoco.mjtGeom.mjGEOM_CYLINDER:

@@ -42,6 +42,8 @@ AIR_MOVE_S = 0.3  # how long a replay takes over a move that took no simulated t
 CLOTH_RGB = (236, 236, 230)
 LEFT_RGB, RIGHT_RGB = (0, 200, 0), (220, 0, 0)
 LEFT_CANDIDATE_RGB, RIGHT_CANDIDATE_RGB = (120, 230, 120), (240, 130, 130)
+MAP_FLOOR = 0.5  # of the min-max normalised PN map: below it, transparent
+MAP_TOP = 0.15  # and so is all but this share of its brightest pixels
 OVERLAY_Z = 0.0015  # just above the table, under the cloth
 
 
@@ -299,10 +301,15 @@ class CellViewer:
         x_axis, down = corners[1] - corners[0], corners[2] - corners[0]
         centre = corners[0] + 0.5 * (x_axis + down)
         ex, ey = x_axis / np.linalg.norm(x_axis), -down / np.linalg.norm(down)
+        # The upper part of the map only (the top half of its range, and at most its brightest
+        # MAP_TOP share of pixels): a faint, spread map would otherwise tint the whole table;
+        # what matters to a supervisor is where the network's peaks are.
+        floor = max(MAP_FLOOR, float(np.quantile(m, 1.0 - MAP_TOP)))
+        shown = np.clip((m - floor) / max(1.0 - floor, 1e-6), 0.0, 1.0) ** 1.5
         rgba = np.zeros((h, w, 4), np.uint8)
         rgba[..., 0] = 255
-        rgba[..., 1] = (160 * (1 - m)).astype(np.uint8)
-        rgba[..., 3] = (200 * m).astype(np.uint8)
+        rgba[..., 1] = (200 * (1 - shown)).astype(np.uint8)
+        rgba[..., 3] = (220 * shown).astype(np.uint8)
         if np.cross(ex, ey)[2] < 0:  # keep the texture's face up: mirror it
             rgba, ey = rgba[::-1], -ey
         rot = np.stack([ex, ey, np.cross(ex, ey)], axis=1)

@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { StepCache, stepFromEvent } from "./trialview";
+import { liveTotals, StepCache, stepFromEvent } from "./trialview";
 import type { StepEvent, StepPublic } from "./types";
 
 function step(id: number, index: number): StepPublic {
@@ -36,5 +36,25 @@ describe("stepFromEvent", () => {
     const { trialId, step: s } = stepFromEvent(ev);
     expect(trialId).toBe(3);
     expect(s).toEqual(step(7, 2));
+  });
+});
+
+describe("liveTotals", () => {
+  const trial = {
+    id: 7, job_id: 1, index: 0, policy: "random", policy_version: "1", fabric: "I", tier: "buckles",
+    seed: 3, status: "running", success: null, operations: 0, initial_coverage: 0.7, final_coverage: null,
+  };
+  const steps = [
+    { ...step(1, 0), coverage_after: 0.75 },
+    { ...step(2, 1), coverage_after: 0.8 },
+  ];
+
+  it("counts the streamed steps of a running trial whose row is older", () => {
+    expect(liveTotals(trial, steps)).toEqual({ operations: 2, coverage: 0.8 });
+  });
+
+  it("trusts the stored row once the trial is done", () => {
+    const done = { ...trial, status: "done", operations: 2, final_coverage: 0.81 };
+    expect(liveTotals(done, steps)).toEqual({ operations: 2, coverage: 0.81 });
   });
 });

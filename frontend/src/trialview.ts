@@ -30,6 +30,13 @@ export class StepCache {
     return [...(this.byTrial.get(trialId)?.values() ?? [])].sort((a, b) => a.index - b.index || a.id - b.id);
   }
 
+  /** Steps seen so far, all trials together (changes whenever a step arrives). */
+  get size(): number {
+    let n = 0;
+    for (const steps of this.byTrial.values()) n += steps.size;
+    return n;
+  }
+
   /** The trial of the newest step seen (the one a live view shows). */
   newestTrial(): number | null {
     return this.newest?.trialId ?? null;
@@ -46,11 +53,21 @@ function successText(t: TrialPublic): string {
   return t.success === null ? "–" : t.success ? "yes" : "no";
 }
 
-function trialRow(t: TrialPublic, shown: boolean): string {
+/** A trial's operation count and latest coverage, counting steps streamed since its row was read. */
+export function liveTotals(t: TrialPublic, steps: StepPublic[]): { operations: number; coverage: number | null } {
+  const last = steps[steps.length - 1];
+  if (t.status !== "running" || steps.length <= t.operations) {
+    return { operations: t.operations, coverage: t.final_coverage };
+  }
+  return { operations: steps.length, coverage: last?.coverage_after ?? null };
+}
+
+function trialRow(t: TrialPublic, shown: boolean, steps: StepPublic[]): string {
+  const live = liveTotals(t, steps);
   return `<tr data-trial-id="${esc(t.id)}" data-status="${esc(t.status)}"${shown ? ' class="selected"' : ""}>
     <td>${esc(t.index)}</td><td>${esc(t.policy)}</td><td>${esc(t.fabric)}</td><td>${esc(t.tier)}</td>
-    <td>${esc(t.seed)}</td><td class="status">${esc(t.status)}</td><td class="operations">${esc(t.operations)}</td>
-    <td class="coverage">${pct(t.initial_coverage)} → ${pct(t.final_coverage)}</td>
+    <td>${esc(t.seed)}</td><td class="status">${esc(t.status)}</td><td class="operations">${esc(live.operations)}</td>
+    <td class="coverage">${pct(t.initial_coverage)} → ${pct(live.coverage)}</td>
     <td class="success" data-success="${esc(t.success)}">${successText(t)}</td></tr>`;
 }
 
@@ -311,10 +328,12 @@ export class TrialView {
   }
 
   private renderTrials(): void {
-    const key = `${this.trialsVersion}:${this.shown}`;
+    const key = `${this.trialsVersion}:${this.shown}:${this.cache.size}`;
     if (key === this.trialsDrawn) return;
     this.trialsDrawn = key;
-    this.el.tbody.innerHTML = this.trials.map((t) => trialRow(t, t.id === this.shown)).join("");
+    this.el.tbody.innerHTML = this.trials
+      .map((t) => trialRow(t, t.id === this.shown, this.cache.steps(t.id)))
+      .join("");
     const row = this.el.tbody.querySelector<HTMLElement>("tr.selected");
     if (row && this.following) {
       const r = row.getBoundingClientRect();
@@ -355,8 +374,9 @@ export class TrialView {
     detail.querySelector(".trial-title")!.textContent = trial
       ? `Trial ${trial.index} (id ${trial.id}) · ${trial.policy} · fabric ${trial.fabric} · ${trial.tier} · seed ${trial.seed}`
       : `Trial id ${id}`;
-    detail.querySelector(".trial-outcome")!.textContent = trial
-      ? `${trial.status} · ${trial.operations} ops · ${pct(trial.initial_coverage)} → ${pct(trial.final_coverage)}${trial.success === null ? "" : trial.success ? " · success" : " · no success"}`
+    const live = trial ? liveTotals(trial, steps) : null;
+    detail.querySelector(".trial-outcome")!.textContent = trial && live
+      ? `${trial.status} · ${live.operations} ops · ${pct(trial.initial_coverage)} → ${pct(live.coverage)}${trial.success === null ? "" : trial.success ? " · success" : " · no success"}`
       : "";
     detail.querySelector<HTMLElement>("#replay-trial")!.hidden = !steps.some((s) => s.replay);
     this.renderSteps(steps);

@@ -16,9 +16,9 @@ from flatcell.cell import Action
 from flatcell.perception import perceive
 from sim.arms import ARMS, JOINTS
 from sim.cell import SimCell
-from sim.meshes import box, capsule, cylinder
+from sim.meshes import box, capsule, cylinder, geom_mesh
 from sim.replay import Frame, ReplayRecorder, interpolate, load_frames
-from sim.viewer import CellViewer, ReplayClip, _Player
+from sim.viewer import OVERLAY_Z, CellViewer, ReplayClip, _Player
 
 
 def free_port() -> int:
@@ -43,6 +43,15 @@ def test_primitive_meshes_have_the_geoms_sizes() -> None:
     v, _ = capsule(0.05, 0.2)  # the caps add the radius at each end
     assert np.allclose([v[:, 2].min(), v[:, 2].max()], [-0.25, 0.25], atol=1e-6)
     assert f.max() < len(cylinder(0.05, 0.2)[0])
+
+
+def test_the_table_is_drawn_below_the_overlays_that_lie_on_it(cell: SimCell) -> None:
+    table = mujoco.mj_name2id(cell.model, mujoco.mjtObj.mjOBJ_GEOM, "table")
+    mesh = geom_mesh(cell.model, table)
+    assert mesh is not None
+    top = float(mesh[0][:, 2].max())
+    assert top == pytest.approx(0.0)  # the plane's surface, as MuJoCo has it
+    assert OVERLAY_Z - top >= 0.0015  # no depth fighting with the PN map and candidates
 
 
 def test_arms_are_posed_from_the_simulators_joints(viewer: CellViewer, cell: SimCell) -> None:
@@ -137,8 +146,22 @@ def test_the_pn_map_lies_where_the_camera_saw_it(viewer: CellViewer, cell: SimCe
     # And the chosen points sit over the table points of the action.
     left = cal.pixel_to_table(np.array([[100.0, 128.0]]))[0]
     assert np.allclose(viewer.chosen["left"].position[:2], left[:2], atol=1e-6)
+    alpha, peaks = pn.image[..., 3], np.eye(64, dtype=bool)
+    assert (alpha[peaks] > 200).all() and (alpha[~peaks] == 0).all()
     viewer.show_decision(cal, action_px=np.array([100.0, 128, 156, 128]))
     assert not pn.visible  # a policy without a map hides the last one
+
+
+def test_a_faint_spread_pn_map_shows_only_its_brightest_pixels(viewer: CellViewer,
+                                                               cell: SimCell) -> None:
+    # What an undertrained PN gives: values within a few hundredths, striped all over.
+    rng = np.random.default_rng(0)
+    faint = 0.56 + 0.01 * (np.arange(64)[:, None] % 2) + 0.002 * rng.random((64, 64))
+    obs = cell.reset(5000, "I", "buckles")
+    viewer.show_decision(obs.calibration, action_px=np.array([100.0, 128, 156, 128]),
+                         pn_map=faint)
+    assert viewer._pn is not None
+    assert (viewer._pn.image[..., 3] > 0).mean() <= 0.16
 
 
 def _listening_addresses(port: int) -> set[str]:
