@@ -74,8 +74,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     url = f"ws://127.0.0.1:{viewer.port}"
     cell = SimCell("I")
     ctx = mp.get_context("spawn")
-    out: dict[str, Any] = {"bench": "viewer", "fps_target": round(1.0 / viewer.period, 1), "seeds": len(seeds),
-                           "clients": {}}
+    out: dict[str, Any] = {"bench": "viewer", "fps_target": round(1.0 / viewer.period, 1),
+                           "seeds": len(seeds), "clients": {}}
 
     def operate(seed: int, attached: bool) -> tuple[float, float, float]:
         obs = cell.reset(seed)
