@@ -112,12 +112,19 @@ class Worker:
                 s.execute(delete(WorkerRow).where(WorkerRow.id == self.id))
             if replays is not None:
                 replays.stop()
-            if self.viewer is not None:
-                self.viewer.close()
-            if self._cell is not None:
-                self._cell.close()
-            self.db.dispose()
+            self.close()
         return ran
+
+    def close(self) -> None:
+        """Release the viewer, the cell (its EGL renderer) and the database pool. A renderer
+        left to the garbage collector may be freed on another thread, where EGL refuses it."""
+        if self.viewer is not None:
+            self.viewer.close()
+            self.viewer = None
+        if self._cell is not None:
+            self._cell.close()
+            self._cell = None
+        self.db.dispose()
 
     def _heartbeat(self, ctx: JobContext, done: threading.Event) -> None:
         last_renew = time.monotonic()

@@ -19,9 +19,12 @@ def run_job(settings: Settings, db: Database, kind: str, params: dict) -> int:
     with db.session(write=True) as s:
         job_id = create_job(s, kind, params, created_by=None)[0].id
     w = Worker(settings, worker_id="test-worker")
-    with w.db.session(write=True) as s:
-        claim(s, w.id, lease_s=30, job_id=job_id)
-    status = w.run_job(job_id)
+    try:
+        with w.db.session(write=True) as s:
+            claim(s, w.id, lease_s=30, job_id=job_id)
+        status = w.run_job(job_id)
+    finally:
+        w.close()
     with db.session() as s:
         job = get_job(s, job_id)
         assert status == JobStatus.succeeded, job.error
