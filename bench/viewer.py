@@ -15,7 +15,6 @@ from typing import Any
 
 import numpy as np
 
-VISER_PROTOCOL = "viser-v1.1.1"
 CLOTH_NODE = b"/cell/cloth"  # every cloth update on the wire names its node
 CLIENT_COUNTS = (0, 1, 5)
 
@@ -23,6 +22,8 @@ CLIENT_COUNTS = (0, 1, 5)
 def _client_process(url: str, n: int, ready: Any, stop: Any, out: Any) -> None:
     """n websocket clients; sends back one list of (monotonic time, bytes, cloth updates) each."""
     from websockets.sync.client import connect
+
+    from sim.viewer import VISER_PROTOCOL
 
     logs: list[list[tuple[float, int, int]]] = [[] for _ in range(n)]
     connected = threading.Barrier(n + 1)
@@ -92,7 +93,8 @@ def run(quick: bool = False) -> dict[str, Any]:
         cell.on_frame = viewer.on_frame if attached else None
         cell.execute(action)
         cell.on_frame = None
-        return t0, time.monotonic(), time.monotonic() - t0
+        t1 = time.monotonic()
+        return t0, t1, t1 - t0
 
     try:
         operate(seeds[0], True)  # warm-up: first IK, first meshes

@@ -45,6 +45,8 @@ LEFT_CANDIDATE_RGB, RIGHT_CANDIDATE_RGB = (120, 230, 120), (240, 130, 130)
 MAP_FLOOR = 0.5  # of the min-max normalised PN map: below it, transparent
 MAP_TOP = 0.15  # and so is all but this share of its brightest pixels
 OVERLAY_Z = 0.0015  # just above the table, under the cloth
+# The websocket subprotocol viser's own page asks for; the server refuses other versions.
+VISER_PROTOCOL = f"viser-v{viser.__version__}"
 
 
 def _rgb(rgba: np.ndarray) -> tuple[int, int, int]:

@@ -18,9 +18,7 @@ from flatcell.db.session import Database
 from tests.sim.test_viewer import free_port
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-from sim.viewer import CellViewer  # noqa: E402
-
-VISER_PROTOCOL = "viser-v1.1.1"
+from sim.viewer import VISER_PROTOCOL, CellViewer  # noqa: E402
 
 
 @pytest.fixture(scope="module")
