@@ -13,9 +13,9 @@ import pytest
 from websockets.exceptions import InvalidStatus
 from websockets.sync.client import connect
 
+from bench.server import free_port
 from flatcell.db.models import Job, Step, Trial, WorkerRow, utcnow
 from flatcell.db.session import Database
-from tests.sim.test_viewer import free_port
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 from sim.viewer import VISER_PROTOCOL, CellViewer  # noqa: E402

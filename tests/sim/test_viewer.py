@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from bench.server import free_port
 from flatcell.cell import Action
 from flatcell.perception import perceive
 from sim.arms import ARMS, JOINTS
@@ -19,12 +20,6 @@ from sim.cell import SimCell
 from sim.meshes import box, capsule, cylinder, geom_mesh
 from sim.replay import Frame, ReplayRecorder, interpolate, load_frames
 from sim.viewer import OVERLAY_Z, CellViewer, ReplayClip, _Player
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @pytest.fixture(scope="module")
