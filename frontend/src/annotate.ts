@@ -1,6 +1,6 @@
 // The annotate page: one leased image, two clicks (left green, right red), Enter to submit.
 import { ApiError, loadImage, postJson } from "./api";
-import { escapeHtml } from "./html";
+import { headerHtml } from "./html";
 import { actionFor, type Mode, SKIP_REASONS } from "./keys";
 import * as sel from "./selection";
 import type { Candidate, Me, NextResponse, Progress, Task } from "./types";
@@ -15,13 +15,7 @@ interface Loaded {
 /** Mount the page; `nav` is header links (trusted HTML). Returns a function that unmounts it. */
 export function mountAnnotate(root: HTMLElement, me: Me, logout: () => void, nav = ""): () => void {
   root.innerHTML = `
-    <header>
-      <strong>flatcell</strong> · annotate
-      <nav>${nav}</nav>
-      <span class="who">${escapeHtml(me.name)} (${me.role})</span>
-      <span id="counts" class="counts"></span>
-      <button id="logout" type="button">Log out</button>
-    </header>
+    ${headerHtml(me, "annotate", nav, `<span id="counts" class="counts"></span>`)}
     <main class="annotate">
       <canvas id="view" width="768" height="768" tabindex="0" aria-label="fabric image"></canvas>
       <aside>

@@ -4,24 +4,14 @@ import { getJson } from "./api";
 import { Curves } from "./curves";
 import { Evaluations } from "./evaluations";
 import { openStream } from "./events";
-import { errorMessage, esc, when } from "./html";
+import { errorMessage, headerHtml, when } from "./html";
+import { ANNOTATE } from "./routes";
 import { JobStore, jobSummary, pickJob, progressText, type Selection } from "./jobs";
 import { TrialView } from "./trialview";
 import type { JobPublic, ListOf, Me } from "./types";
 import { Viewer } from "./viewer";
 
 const MAX_ROWS = 200;
-
-export function headerHtml(me: Me, page: string, nav: string): string {
-  return `
-    <header>
-      <strong>flatcell</strong> · ${esc(page)}
-      <nav>${nav}</nav>
-      <span class="who">${esc(me.name)} (${esc(me.role)})</span>
-      <span class="spacer"></span>
-      <button id="logout" type="button">Log out</button>
-    </header>`;
-}
 
 export function jobRow(): HTMLTableRowElement {
   const tr = document.createElement("tr");
@@ -51,7 +41,7 @@ export function fillRow(tr: HTMLTableRowElement, job: JobPublic): void {
 
 export function mountDashboard(root: HTMLElement, me: Me, logout: () => void): () => void {
   root.innerHTML = `
-    ${headerHtml(me, "dashboard", `<a id="nav-annotate" href="#/annotate">Annotate</a>`)}
+    ${headerHtml(me, "dashboard", `<a id="nav-annotate" href="${ANNOTATE}">Annotate</a>`)}
     <main class="dashboard">
       <div class="col">
         <section id="jobs-panel" class="panel">

@@ -1,4 +1,5 @@
 // Small helpers for building HTML from server data: everything interpolated goes through esc().
+import type { Me } from "./types";
 
 export function escapeHtml(s: string): string {
   return s.replace(/[&<>"']/g, (ch) => `&#${ch.charCodeAt(0)};`);
@@ -25,6 +26,21 @@ export function when(iso: string | null | undefined): string {
   if (Number.isNaN(d.getTime())) return iso;
   const p = (n: number) => String(n).padStart(2, "0");
   return `${d.getFullYear()}-${p(d.getMonth() + 1)}-${p(d.getDate())} ${p(d.getHours())}:${p(d.getMinutes())}:${p(d.getSeconds())}`;
+}
+
+/**
+ * Every page's header: name and page, `nav` links, who is logged in, then `right` (trusted
+ * HTML pushed to the right: a spacer, or the annotate page's counts) and the logout button.
+ */
+export function headerHtml(me: Me, page: string, nav: string, right = `<span class="spacer"></span>`): string {
+  return `
+    <header>
+      <strong>flatcell</strong> · ${esc(page)}
+      <nav>${nav}</nav>
+      <span class="who">${esc(me.name)} (${esc(me.role)})</span>
+      ${right}
+      <button id="logout" type="button">Log out</button>
+    </header>`;
 }
 
 export function errorMessage(e: unknown): string {

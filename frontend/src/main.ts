@@ -3,8 +3,8 @@
 import "./style.css";
 import { ApiError, getJson, getKey, send, setKey } from "./api";
 import { mountAnnotate } from "./annotate";
-import { headerHtml, mountDashboard } from "./dashboard";
-import { escapeHtml } from "./html";
+import { mountDashboard } from "./dashboard";
+import { escapeHtml, headerHtml } from "./html";
 import { ANNOTATE, canSupervise, DASHBOARD, route } from "./routes";
 import type { Me } from "./types";
 
