@@ -30,6 +30,8 @@ sim_app = typer.Typer(help="The simulated cell.", no_args_is_help=True)
 app.add_typer(sim_app, name="sim")
 jobs_app = typer.Typer(help="Jobs: submit, list, show, cancel.", no_args_is_help=True)
 app.add_typer(jobs_app, name="jobs")
+seeds_app = typer.Typer(help="Named seed lists for evaluations.", no_args_is_help=True)
+app.add_typer(seeds_app, name="seeds")
 err = Console(stderr=True, soft_wrap=True)
 
 
@@ -460,6 +462,144 @@ def train(
         from flatcell.jobs.service import get_job
 
         typer.echo(json.dumps(get_job(s, job_id).result))
+
+
+@seeds_app.command("add")
+def seeds_add(
+    name: str,
+    file: Annotated[Path, typer.Option("--file", help="one integer seed per line")],
+) -> None:
+    """Store seed list NAME from FILE (blank lines skipped; a bad line is refused by number)."""
+    from flatcell.errors import InvalidInput
+    from flatcell.seedlists import create_seed_list, parse_seed_file
+
+    try:
+        text = file.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        _fail(f"cannot read {file}: {getattr(exc, 'strerror', None) or exc}")
+    try:
+        seeds = parse_seed_file(text)
+    except InvalidInput as exc:
+        _fail(f"{file}: {exc.message}")
+    with _session(write=True) as s:
+        create_seed_list(s, name, seeds)
+    typer.echo(f"seed list {name}: {len(seeds)} seeds")
+
+
+@seeds_app.command("list")
+def seeds_list() -> None:
+    """Every stored seed list and how many seeds it holds."""
+    from flatcell.seedlists import list_seed_lists
+
+    with _session() as s:
+        for row in list_seed_lists(s):
+            typer.echo(f"{row.name:<24} {len(row.seeds)}")
+
+
+@seeds_app.command("show")
+def seeds_show(name: str) -> None:
+    """The seeds of NAME, one per line (the format `seeds add` reads)."""
+    from flatcell.seedlists import get_seed_list
+
+    with _session() as s:
+        seeds = list(get_seed_list(s, name).seeds)
+    err.print(f"seed list {escape(name)}: {len(seeds)} seeds")
+    typer.echo("\n".join(map(str, seeds)))
+
+
+@contextmanager
+def _stdout_to_stderr() -> Iterator[None]:
+    """Send everything written to stdout meanwhile, by Python or by native code (fd 1), to
+    stderr: stdout is kept for the command's result."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        with contextlib.redirect_stdout(sys.stderr):
+            yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _split(text: str) -> list[str]:
+    return [part.strip() for part in text.split(",") if part.strip()]
+
+
+@app.command()
+def evaluate(
+    policies: Annotated[str, typer.Option(help="comma-separated, e.g. random,wrinkle")],
+    seed_list: Annotated[str, typer.Option(help="a stored seed list (`flatcell seeds list`)")],
+    fabrics: Annotated[str, typer.Option(help="comma-separated fabric types I–IV")] = "I",
+    tier: Annotated[str, typer.Option(help="buckles or corner")] = "buckles",
+    seeds: Annotated[int | None, typer.Option(help="use only the first N seeds")] = None,
+    max_ops: Annotated[int, typer.Option(help="operations per trial at most")] = 10,
+    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+) -> None:
+    """The paper's evaluation here and now: an `evaluate` job run in this process (no viewer),
+    its Table 2 rows stored as a worker stores them, then printed."""
+    import threading
+
+    from sqlalchemy import delete
+
+    from flatcell.db.models import WorkerRow
+    from flatcell.jobs.service import cancel_job, claim, create_job, get_job
+    from worker.runner import Worker
+
+    params = {"policies": _split(policies), "fabrics": _split(fabrics), "tier": tier,
+              "seed_list": seed_list, "seeds": seeds, "max_ops": max_ops}
+    worker_id, lease_s = f"cli-evaluate-{os.getpid()}", 10.0
+    with _session(write=True) as s:  # validated, created and claimed at once: no worker can take it
+        job_id = create_job(s, "evaluate", params, created_by=None)[0].id
+        claim(s, worker_id, lease_s=lease_s, job_id=job_id)
+    w = Worker(get_settings().model_copy(update={"viewer_enabled": False}), worker_id=worker_id,
+               lease_s=lease_s)
+
+    def run_here() -> None:
+        # The cell is made, used and closed on this thread: its EGL context belongs to it.
+        try:
+            w.run_job(job_id)
+        finally:
+            with w.db.session(write=True) as s:
+                s.execute(delete(WorkerRow).where(WorkerRow.id == w.id))
+            w.close()
+
+    runner = threading.Thread(target=run_here, daemon=True)
+    with _stdout_to_stderr():
+        runner.start()
+        try:
+            _follow(job_id)
+        except KeyboardInterrupt:  # cancel rather than leave a running job to lapse to a worker
+            with _session(write=True) as s:
+                if not get_job(s, job_id).status.finished:
+                    cancel_job(s, job_id)
+            err.print(f"job {job_id}: cancelled")
+            raise typer.Exit(130) from None
+        finally:
+            runner.join(timeout=30)
+    with _session() as s:
+        job = get_job(s, job_id)
+        stored, result = job.params, job.result or {}
+    out = {"job_id": job_id, "seed_list": stored["seed_list"], "tier": stored["tier"],
+           "max_ops": stored["max_ops"], "rows": result.get("rows", [])}
+    if as_json:
+        sys.stdout.write(json.dumps(out) + "\n")
+        return
+    from rich.table import Table
+
+    table = Table(title=f"job {job_id}: seed list {escape(out['seed_list'])}, {out['tier']}, "
+                        f"at most {out['max_ops']} operations",
+                  caption="success rates: final (95% coverage) and after one operation")
+    for column in ("policy", "fabric", "trials", "final", "one-op", "ops mean", "sd", "range"):
+        table.add_column(column, justify="left" if column in ("policy", "fabric") else "right",
+                         no_wrap=True)
+    for r in out["rows"]:
+        table.add_row(escape(f"{r['policy']}@{r['policy_version']}"), r["fabric"],
+                      str(r["trials"]), f"{r['final_success_rate']:.0%}",
+                      f"{r['one_op_success_rate']:.0%}", f"{r['mean_operations']:.2f}",
+                      f"{r['std_operations']:.2f}", f"{r['min_operations']}–{r['max_operations']}")
+    Console().print(table)
 
 
 @app.command()

@@ -94,3 +94,83 @@ def test_jobs_commands(settings: Settings) -> None:
     assert again.returncode == 2 and "already cancelled" in again.stderr
     missing = run(settings, "jobs", "show", "99", ok=False)
     assert missing.returncode == 2 and "job 99 does not exist" in missing.stderr
+
+
+def stored_seed_lists(settings: Settings) -> dict[str, list[int]]:
+    from sqlalchemy import select
+
+    from flatcell.db.models import SeedList
+    from flatcell.db.session import Database
+
+    db = Database(settings)
+    with db.session() as s:
+        out = {r.name: list(r.seeds) for r in s.scalars(select(SeedList))}
+    db.dispose()
+    return out
+
+
+def test_seeds_commands(settings: Settings, tmp_path: Path) -> None:
+    good = tmp_path / "good.txt"
+    good.write_text("11\n\n  12 \n13\n")
+    assert run(settings, "seeds", "add", "mine", "--file", str(good)).stdout == \
+        "seed list mine: 3 seeds\n"
+    assert run(settings, "seeds", "show", "mine").stdout.split() == ["11", "12", "13"]
+    assert run(settings, "seeds", "list").stdout.split() == ["mine", "3", "table2", "50"]
+
+    bad = tmp_path / "bad.txt"
+    bad.write_text("1\n2\nabc\n")
+    empty = tmp_path / "empty.txt"
+    empty.write_text("\n  \n")
+    for name, path, message in [("b", bad, "bad.txt: line 3: 'abc' is not an integer"),
+                                ("e", empty, "empty.txt: the file holds no seeds"),
+                                ("m", tmp_path / "missing.txt", "cannot read"),
+                                ("mine", good, "'mine' already exists")]:
+        proc = run(settings, "seeds", "add", name, "--file", str(path), ok=False)
+        assert proc.returncode == 2 and "error:" in proc.stderr and message in proc.stderr
+        assert proc.stdout == ""
+    assert stored_seed_lists(settings) == {"table2": list(range(5000, 5050)),
+                                           "mine": [11, 12, 13]}
+    missing = run(settings, "seeds", "show", "nope", ok=False)
+    assert missing.returncode == 2 and "no seed list named 'nope'" in missing.stderr
+
+
+def test_evaluate_here(settings: Settings, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from sqlalchemy import select
+
+    from flatcell.db.models import EvaluationRow, Job, WorkerRow
+    from flatcell.db.session import Database
+
+    monkeypatch.setenv("MUJOCO_GL", os.environ.get("MUJOCO_GL", "egl"))
+    seeds = tmp_path / "two.txt"
+    seeds.write_text("5000\n5001\n")
+    run(settings, "seeds", "add", "two", "--file", str(seeds))
+    for args, message in [(["--policies", "magic", "--seed-list", "two"], "unknown policy 'magic'"),
+                          (["--policies", "random", "--seed-list", "nope"],
+                           "unknown seed list 'nope'")]:
+        proc = run(settings, "evaluate", *args, ok=False)
+        assert proc.returncode == 2 and message in proc.stderr and proc.stdout == ""
+
+    proc = run(settings, "evaluate", "--policies", "random", "--seed-list", "two",
+               "--max-ops", "1", "--json")
+    out = json.loads(proc.stdout)  # one JSON object and nothing else
+    assert proc.stdout.count("\n") == 1
+    assert "viser" not in proc.stderr.lower()  # no 3-D viewer was started
+    assert {k: out[k] for k in ("seed_list", "tier", "max_ops")} == \
+        {"seed_list": "two", "tier": "buckles", "max_ops": 1}
+    [row] = out["rows"]
+    assert row["policy"] == "random" and row["fabric"] == "I" and row["trials"] == 2
+    assert row["policy_version"]
+    assert 0.0 <= row["one_op_success_rate"] <= row["final_success_rate"] <= 1.0
+    assert row["min_operations"] == row["max_operations"] == 1 and row["std_operations"] == 0.0
+
+    db = Database(settings)
+    with db.session() as s:
+        jobs = list(s.scalars(select(Job)))
+        stored = s.scalar(select(EvaluationRow).where(EvaluationRow.job_id == out["job_id"]))
+        workers = list(s.scalars(select(WorkerRow)))
+    db.dispose()
+    assert [(j.id, j.kind, j.status.value) for j in jobs] == [(out["job_id"], "evaluate",
+                                                               "succeeded")]
+    assert stored is not None and stored.trials == 2 and stored.seed_list == "two"
+    assert stored.final_success_rate == row["final_success_rate"]
+    assert workers == []  # the in-process worker left no row behind

@@ -111,10 +111,14 @@ def run_evaluate(ctx: JobContext, job: Job) -> dict:
                     EvaluationRow.fabric == fabric))
                 if existing is None:
                     s.add(row)
-                rows.append({"policy": policy, "fabric": fabric,
+                rows.append({"policy": policy, "policy_version": row.policy_version,
+                             "fabric": fabric, "trials": row.trials,
                              "final_success_rate": row.final_success_rate,
                              "one_op_success_rate": row.one_op_success_rate,
-                             "mean_operations": round(row.mean_operations, 3)})
+                             "mean_operations": round(row.mean_operations, 3),
+                             "std_operations": round(row.std_operations, 3),
+                             "min_operations": row.min_operations,
+                             "max_operations": row.max_operations})
     return {"rows": rows}
 
 

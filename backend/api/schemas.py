@@ -5,7 +5,7 @@ from __future__ import annotations
 import datetime as dt
 from typing import Annotated, Generic, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, PlainSerializer
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, StrictInt, StrictStr
 
 from flatcell.db.models import AnnotationKind, AnnotationSource, JobStatus, Review, Role, Side
 
@@ -271,3 +271,21 @@ class MetricPoint(BaseModel):
     name: str
     epoch: int
     value: float
+
+
+class SeedListCreate(BaseModel):
+    """Strict types: "5", 5.0 and true are refused, not coerced; the values are checked by
+    flatcell.seedlists (range, duplicates, name)."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: StrictStr = Field(description="1 to 64 of A-Z a-z 0-9 _ . -")
+    seeds: list[StrictInt] = Field(description="distinct seeds, 0 <= seed < 2**32, at most 100000")
+
+
+class SeedListSummary(BaseModel):
+    name: str
+    count: int
+
+
+class SeedListPublic(SeedListSummary):
+    seeds: list[int]

@@ -15,7 +15,7 @@ from sqlalchemy import func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from flatcell.db.models import Annotator, Job, JobRun, JobStatus, PolicyVersion, utcnow
+from flatcell.db.models import Annotator, Job, JobRun, JobStatus, PolicyVersion, SeedList, utcnow
 from flatcell.errors import Conflict, InvalidInput, NotFound
 from flatcell.jobs.params import LEARNED_PREFIX, validate_params
 
@@ -43,6 +43,9 @@ def create_job(session: Session, kind: str, params: dict, *, created_by: Annotat
         if name and name.startswith(LEARNED_PREFIX) and learned_policy(session, name) is None:
             raise InvalidInput(f"unknown policy {name!r}: no trained checkpoint of that name "
                                f"and version")
+    if kind == "evaluate" and session.get(SeedList, clean["seed_list"]) is None:
+        raise InvalidInput(f"unknown seed list {clean['seed_list']!r}: add it first "
+                           f"(POST /api/seed-lists or `flatcell seeds add`)")
     digest = request_hash(kind, clean)
     if idempotency_key is not None:
         if not 1 <= len(idempotency_key) <= 128:
