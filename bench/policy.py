@@ -1,9 +1,16 @@
-"""PN + AN on this CPU: decision latency at 256×256, batch 1, 2 threads (target ≤ 30 ms), and
-training throughput (samples/s) for PN and AN at 128² and 256²."""
+"""PN + AN on this CPU, batch 1, 2 threads.
+
+- The shipped policy's whole decision from a 256×256 camera image (a simulated render):
+  perception (segmentation, candidates), crop, PN, AN, snapping. Target: median ≤ 30 ms.
+- Beside it, in the same run, the paper-size networks on the whole 256² image (attention and
+  the authors' gating fusion), and the networks alone at each input size with their training
+  throughput (samples/s, PN and AN), the cost side of the README's table.
+"""
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -11,56 +18,96 @@ import torch
 
 from flatcell.learning.losses import action_loss, proposal_loss
 from flatcell.learning.networks import ActionNet, ProposalNet
+from flatcell.perception import perceive
+from flatcell.policies.learned import LearnedPolicy
+from flatcell.policies.shipped import SHIPPED
 
 
-def _latency(size: int, fusion: str, reps: int) -> dict[str, float]:
-    pn, an = ProposalNet(width=16).eval(), ActionNet(image_size=size, fusion=fusion).eval()  # type: ignore[arg-type]
-    x = torch.rand(1, 1, size, size)
-    c = (torch.rand(1, 1, size, size) > 0.99).float()
-    m = (x > 0.3).float()
+def _times_ms(fn: Callable[[], object], reps: int, warmup: int = 3) -> dict[str, float]:
     times = []
-    with torch.inference_mode():
-        for i in range(reps + 3):
-            t = time.perf_counter()
-            an(x, pn(x, c), m)
-            if i >= 3:  # warm-up
-                times.append((time.perf_counter() - t) * 1000)
+    for i in range(reps + warmup):
+        t = time.perf_counter()
+        fn()
+        if i >= warmup:
+            times.append((time.perf_counter() - t) * 1000)
     return {"median_ms": round(float(np.median(times)), 1),
             "p90_ms": round(float(np.percentile(times, 90)), 1)}
+
+
+def _networks(size: int, fusion: str, reps: int) -> dict[str, float]:
+    pn = ProposalNet(width=16).eval().to(memory_format=torch.channels_last)
+    an = ActionNet(image_size=size, fusion=fusion).eval().to(  # type: ignore[arg-type]
+        memory_format=torch.channels_last)
+    x = torch.rand(1, 1, size, size).to(memory_format=torch.channels_last)
+    c = (torch.rand(1, 1, size, size) > 0.99).float()
+    m = (x > 0.3).float()
+
+    @torch.inference_mode()
+    def decide() -> None:
+        an(x, pn(x, c), m)
+
+    return _times_ms(decide, reps)
 
 
 def _train_rate(size: int, batches: int) -> dict[str, float]:
     pn, an = ProposalNet(width=16), ActionNet(image_size=size)
     opt_p, opt_a = torch.optim.Adam(pn.parameters()), torch.optim.Adam(an.parameters())
     out = {}
-    for name, batch in (("pn", 16), ("an", 16)):
-        x = torch.rand(batch, 1, size, size)
-        c = (torch.rand(batch, 1, size, size) > 0.99).float()
-        g = (torch.rand(batch, 1, size, size) > 0.995).float()
-        pts = torch.rand(batch, 4)
+    batch = 32
+    x = torch.rand(batch, 1, size, size)
+    c = (torch.rand(batch, 1, size, size) > 0.99).float()
+    g = (torch.rand(batch, 1, size, size) > 0.995).float()
+    pts = torch.rand(batch, 4)
+    for name, net, opt in (("pn", pn, opt_p), ("an", an, opt_a)):
         t = time.perf_counter()
         for _ in range(batches):
-            if name == "pn":
-                loss = proposal_loss(pn(x, c), g)
-                opt_p.zero_grad()
-            else:
-                loss = action_loss(an(x, g, (x > 0.3).float()), pts, use_projection=True)
-                opt_a.zero_grad()
+            loss = (proposal_loss(pn(x, c), g) if name == "pn"
+                    else action_loss(an(x, g, (x > 0.3).float()), pts, use_projection=True))
+            opt.zero_grad()
             loss.backward()
-            (opt_p if name == "pn" else opt_a).step()
+            opt.step()
         out[f"{name}_samples_per_s"] = round(batch * batches / (time.perf_counter() - t), 1)
     return out
 
 
+def _camera_image() -> np.ndarray:
+    from sim.cell import SimCell
+
+    cell = SimCell("I")
+    try:
+        return cell.reset(5000).image  # the first Table 2 start
+    finally:
+        cell.close()
+
+
+def _shipped(image: np.ndarray, reps: int) -> dict[str, Any]:
+    found = [s for s in SHIPPED if s.path.exists()]
+    if not found:
+        return {}
+    policy = LearnedPolicy(found[0].path, avoid_repeats=False)
+    cfg = policy.cfg
+    rng = np.random.default_rng(0)
+    seen = perceive(image, full_area_px=16384)
+    return {"policy": found[0].policy_name, "image_size": cfg.image_size,
+            "crop_side": cfg.crop_side, "decision": policy.decision,
+            "whole": _times_ms(lambda: policy.act(perceive(image, full_area_px=16384), rng), reps),
+            "perception": _times_ms(lambda: perceive(image, full_area_px=16384), reps),
+            "networks": _times_ms(lambda: policy.predict(seen), reps)}
+
+
 def run(quick: bool = False) -> dict[str, Any]:
     torch.set_num_threads(2)
-    reps = 5 if quick else 30
+    reps = 5 if quick else 50
+    shipped = _shipped(_camera_image(), reps)
+    sizes = (64,) if quick else (64, 96, 128)
     return {
         "bench": "policy", "threads": torch.get_num_threads(),
-        "decision_256": {"attention": _latency(256, "attention", reps),
-                         "gating": _latency(256, "gating", reps)},
-        "decision_128": {"attention": _latency(128, "attention", reps)},
-        "training_128": _train_rate(128, 2 if quick else 6),
-        "training_256": _train_rate(256, 1 if quick else 3),
+        "shipped_decision_median_ms": shipped["whole"]["median_ms"] if shipped else None,
+        "shipped": shipped,
+        "paper_256": {"attention": _networks(256, "attention", reps),
+                      "gating": _networks(256, "gating", reps)},
+        "networks_by_size": {str(s): {**_networks(s, "attention", reps),
+                                      **_train_rate(s, 2 if quick else 6)} for s in sizes},
+        "training_256": _train_rate(256, 1 if quick else 2),
         "target_ms": 30,
     }

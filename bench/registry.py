@@ -42,6 +42,12 @@ def _viewer(quick: bool) -> dict[str, Any]:
     return run(quick=quick)
 
 
+def _imitation(quick: bool) -> dict[str, Any]:
+    from bench.imitation import run
+
+    return run(quick=quick)
+
+
 BENCHES: dict[str, Callable[[bool], dict[str, Any]]] = {
     "policy": _policy,
     "queue": _queue,
@@ -49,4 +55,5 @@ BENCHES: dict[str, Callable[[bool], dict[str, Any]]] = {
     "task": _task,
     "sim": _sim,
     "viewer": _viewer,
+    "imitation": _imitation,
 }

@@ -18,7 +18,7 @@ from flatcell.db.models import Step, Trial, utcnow
 from flatcell.images import encode_png
 from flatcell.perception import Perception, perceive
 from flatcell.errors import InvalidInput
-from flatcell.jobs.params import LEARNED_PREFIX
+from flatcell.jobs.params import LEARNED_PREFIX, parse_learned
 from flatcell.jobs.service import learned_policy
 from flatcell.policies import Policy, make_policy
 from worker.context import JobContext, LeaseLost
@@ -44,8 +44,9 @@ def policy_for(ctx: JobContext, name: str) -> Policy:
             row = learned_policy(s, name)
         if row is None:
             raise InvalidInput(f"unknown policy {name!r}")
-        return LearnedPolicy(ctx.settings.data_dir / row.checkpoint, name=row.policy_name,
-                             version=str(row.version))
+        # The options the name asks for; the rest are the checkpoint's own.
+        return LearnedPolicy(ctx.settings.data_dir / row.checkpoint, name=name,
+                             version=str(row.version), **parse_learned(name)[1])
     if name == "oracle":  # it sees the grid the labelling page shows
         return make_policy(name, cell=ctx.cell(), spacing_px=ctx.settings.candidate_spacing_px,
                            band_px=ctx.settings.center_band_px)

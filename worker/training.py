@@ -6,10 +6,10 @@ from dataclasses import asdict
 
 from sqlalchemy import func, select
 
-from flatcell.db.models import AnnotationSource, Job, PolicyVersion, TrainingMetric
+from flatcell.db.models import AnnotationSource, Job, PolicyVersion
 from flatcell.errors import InvalidInput
 from flatcell.export import exportable, samples
-from flatcell.jobs.service import learned_policy, set_progress
+from flatcell.jobs.service import learned_policy, register_policy_version, set_progress
 from flatcell.learning.data import split, to_arrays
 from flatcell.learning.train import TrainConfig, load_checkpoint, save_checkpoint, train_both
 from worker.context import JobContext
@@ -17,7 +17,7 @@ from worker.context import JobContext
 
 def run_train(ctx: JobContext, job: Job) -> dict:
     p = job.params
-    cfg = TrainConfig(image_size=p["image_size"], pn_width=p["pn_width"],
+    cfg = TrainConfig(image_size=p["image_size"], crop_side=p["crop_side"], pn_width=p["pn_width"],
                       pn_epochs=p["pn_epochs"], an_epochs=p["an_epochs"],
                       proj_from_epoch=p["proj_from_epoch"], use_projection=p["use_projection"],
                       fusion=p["fusion"], pn_batch=p["pn_batch"], an_batch=p["an_batch"],
@@ -30,7 +30,7 @@ def run_train(ctx: JobContext, job: Job) -> dict:
             raise InvalidInput(f"only {len(anns)} labelled images from {p['sources']}; "
                                f"label more (or run a label-oracle job) first")
         data = to_arrays(list(samples(anns, ctx.store, ctx.settings)), cfg.image_size,
-                         ctx.settings.grasp_radius_px)
+                         ctx.settings.grasp_radius_px, cfg.crop_side)
     train, val = split(data, cfg.val_fraction, cfg.seed)
     pn = None
     if p["pn_from"]:
@@ -38,9 +38,10 @@ def run_train(ctx: JobContext, job: Job) -> dict:
             row = learned_policy(s, p["pn_from"])
         if row is None:
             raise InvalidInput(f"pn_from: no learned policy {p['pn_from']!r}")
-        pn, _, pn_cfg = load_checkpoint(ctx.settings.data_dir / row.checkpoint)
-        if (pn_cfg.image_size, pn_cfg.pn_width) != (cfg.image_size, cfg.pn_width):
-            raise InvalidInput("pn_from: that PN was trained at another image size or width")
+        pn, _, pn_cfg, _ = load_checkpoint(ctx.settings.data_dir / row.checkpoint)
+        if (pn_cfg.image_size, pn_cfg.pn_width, pn_cfg.crop_side) != (
+                cfg.image_size, cfg.pn_width, cfg.crop_side):
+            raise InvalidInput("pn_from: that PN was trained at another image size, width or crop")
         with ctx.db.session(write=True) as s:
             set_progress(s, job.id, 0, cfg.an_epochs)
     done = 0
@@ -63,13 +64,7 @@ def run_train(ctx: JobContext, job: Job) -> dict:
         summary = {"samples": trained.samples, "seconds": trained.seconds,
                    "val_mse": an["val_mse"][-1], "val_outside": an["val_outside"][-1],
                    "pn_val_loss": pn_val[-1] if pn_val else None, "pn_from": p["pn_from"]}
-        row = PolicyVersion(name=p["name"], version=version, checkpoint=rel,
-                            config=asdict(cfg), summary=summary, job_id=job.id)
-        s.add(row)
-        s.flush()
-        for net, curve in trained.curves.items():
-            for metric, values in curve.items():
-                s.add_all(TrainingMetric(policy_id=row.id, network=net, name=metric,
-                                         epoch=i + 1, value=float(v))
-                          for i, v in enumerate(values))
+        row = register_policy_version(s, name=p["name"], version=version, checkpoint=rel,
+                                      config=asdict(cfg), summary=summary,
+                                      curves=trained.curves, job_id=job.id)
         return {"policy": row.policy_name, **summary}

@@ -18,14 +18,33 @@ class _Params(BaseModel):
 
 
 LEARNED_PREFIX = "learned/"
+# Decision options a learned policy takes after its name: learned/il@1?decision=an&avoid_repeats=false
+LEARNED_OPTIONS: dict[str, tuple[str, ...]] = {"decision": ("an", "pn"),
+                                               "snap": ("true", "false"),
+                                               "avoid_repeats": ("true", "false")}
+
+
+def parse_learned(name: str) -> tuple[str, dict[str, str | bool]]:
+    """learned/NAME@V[?key=value&...] → (learned/NAME@V, options); ValueError naming the fault."""
+    base, _, query = name.partition("?")
+    options: dict[str, str | bool] = {}
+    for item in filter(None, query.split("&")):
+        key, _, value = item.partition("=")
+        if key not in LEARNED_OPTIONS:
+            raise ValueError(f"unknown option {key!r} of {base}; choose from {sorted(LEARNED_OPTIONS)}")
+        if value not in LEARNED_OPTIONS[key]:
+            raise ValueError(f"{key}={value!r} in {name!r}: choose from {list(LEARNED_OPTIONS[key])}")
+        options[key] = value if key == "decision" else value == "true"
+    return base, options
 
 
 def _known_policy(name: str) -> str:
-    """Built-ins by name; learned checkpoints as learned/NAME@VERSION (checked against the
-    database when the job is created)."""
+    """Built-ins by name; learned checkpoints as learned/NAME@VERSION, with options (checked
+    against the database when the job is created)."""
     if name in POLICIES:
         return name
     if name.startswith(LEARNED_PREFIX) and "@" in name:
+        parse_learned(name)
         return name
     raise ValueError(f"unknown policy {name!r}; choose from {sorted(POLICIES)} "
                      f"or a trained learned/NAME@VERSION")
@@ -105,6 +124,9 @@ class TrainParams(_Params):
     sources: list[Literal["human", "oracle"]] = Field(default_factory=lambda: ["human", "oracle"],
                                                       min_length=1)
     image_size: int = Field(128, ge=32, le=512)
+    crop_side: int | None = Field(160, ge=32, le=2048,
+                                  description="the networks see a crop of at least this many "
+                                  "source pixels around the fabric; null: the whole image")
     pn_width: int = Field(16, ge=2, le=128)
     pn_epochs: int = Field(40, ge=1, le=1000)
     an_epochs: int = Field(40, ge=1, le=1000)

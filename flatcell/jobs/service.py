@@ -15,9 +15,10 @@ from sqlalchemy import func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from flatcell.db.models import Annotator, Job, JobRun, JobStatus, PolicyVersion, SeedList, utcnow
+from flatcell.db.models import (Annotator, Job, JobRun, JobStatus, PolicyVersion, SeedList,
+                               TrainingMetric, utcnow)
 from flatcell.errors import Conflict, InvalidInput, NotFound
-from flatcell.jobs.params import LEARNED_PREFIX, validate_params
+from flatcell.jobs.params import LEARNED_PREFIX, parse_learned, validate_params
 
 
 def request_hash(kind: str, params: dict) -> str:
@@ -166,9 +167,25 @@ def count_jobs(session: Session, status: JobStatus | None = None) -> int:
 
 
 def learned_policy(session: Session, name: str) -> PolicyVersion | None:
-    """The registered checkpoint behind learned/NAME@VERSION, or None."""
-    base, _, version = name.removeprefix(LEARNED_PREFIX).partition("@")
+    """The registered checkpoint behind learned/NAME@VERSION (options aside), or None."""
+    base, _, version = parse_learned(name)[0].removeprefix(LEARNED_PREFIX).partition("@")
     if not version.isdigit():
         return None
     return session.scalar(select(PolicyVersion).where(PolicyVersion.name == base,
                                                       PolicyVersion.version == int(version)))
+
+
+def register_policy_version(session: Session, *, name: str, version: int, checkpoint: str,
+                            config: dict, summary: dict, curves: dict[str, dict[str, list[float]]],
+                            job_id: int | None = None) -> PolicyVersion:
+    """A learned checkpoint as learned/NAME@VERSION, with its per-epoch training curves."""
+    row = PolicyVersion(name=name, version=version, checkpoint=checkpoint, config=config,
+                        summary=summary, job_id=job_id)
+    session.add(row)
+    session.flush()
+    for net, curve in curves.items():
+        for metric, values in curve.items():
+            session.add_all(TrainingMetric(policy_id=row.id, network=net, name=metric,
+                                           epoch=i + 1, value=float(v))
+                            for i, v in enumerate(values))
+    return row

@@ -1,8 +1,10 @@
 """Training data from the labelled set: the same samples the NPZ export writes.
 
-Each sample is resized to the training resolution: I_seg (grey) by area averaging, the mask
-by nearest neighbour, the candidate map by max-pooling (so no candidate vanishes), and I_grasp
-re-drawn at the new scale from the two points. Points are normalised to [0, 1], left first.
+Each sample is seen as the policy will see it: cropped around the fabric (or not, see
+`flatcell.learning.crop`) and resized to the training resolution. I_seg (grey) by area
+averaging, the mask by nearest neighbour, the candidate map re-drawn one pixel per candidate at
+the new scale (so no candidate vanishes), and I_grasp re-drawn from the two points. Points are
+normalised by the crop (`Crop.to_unit`), left first: a = [x_l, y_l, x_r, y_r] in [0, 1].
 A horizontal flip mirrors x and swaps left and right, so the left label stays the left arm's.
 """
 
@@ -15,6 +17,7 @@ import numpy as np
 import torch
 
 from flatcell.export import Sample
+from flatcell.learning.crop import Crop
 from flatcell.vision.maps import grasp_map
 
 
@@ -24,7 +27,7 @@ class Arrays:
     candidates: np.ndarray  # (N, 1, S, S) float32 {0, 1}
     grasp: np.ndarray  # (N, 1, S, S) float32 {0, 1}
     mask: np.ndarray  # (N, 1, S, S) float32 {0, 1}
-    points: np.ndarray  # (N, 4) float32, [x_l, y_l, x_r, y_r] / S
+    points: np.ndarray  # (N, 4) float32, [x_l, y_l, x_r, y_r], Crop.to_unit of each
     image_ids: np.ndarray  # (N,) int
 
     def __len__(self) -> int:
@@ -39,39 +42,42 @@ class Arrays:
                 for k in ("seg", "candidates", "grasp", "mask", "points")}
 
 
-def _max_pool(img: np.ndarray, size: int) -> np.ndarray:
-    h = img.shape[0]
-    if h % size:
-        return cv2.resize(img, (size, size), interpolation=cv2.INTER_NEAREST)
-    k = h // size
-    return img.reshape(size, k, size, k).max(axis=(1, 3))
+def crop_for(mask: np.ndarray, size: int, crop_side: int | None) -> Crop:
+    """The network's view: a crop of at least ``crop_side`` px around the fabric, or the
+    whole image when ``crop_side`` is None (the paper's input)."""
+    if crop_side is None:
+        return Crop.whole(mask.shape[0], size)
+    return Crop.around(mask, size, min_side=crop_side)
 
 
 def preprocess(seg_rgb: np.ndarray, mask: np.ndarray, candidates: np.ndarray,
-               size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Network inputs at ``size``: grey I_seg in [0, 1], mask, candidate map (H×W each)."""
+               crop: Crop) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Network inputs at ``crop.size``: grey I_seg in [0, 1], mask, candidate map (H×W each).
+
+    ``candidates`` are the (N, 2) candidate points in source pixels.
+    """
     grey = cv2.cvtColor(seg_rgb, cv2.COLOR_RGB2GRAY) if seg_rgb.ndim == 3 else seg_rgb
-    src = grey.shape[0]
-    grey = cv2.resize(grey, (size, size), interpolation=cv2.INTER_AREA) if src != size else grey
-    m = cv2.resize(mask, (size, size), interpolation=cv2.INTER_NEAREST) if src != size else mask
-    c = _max_pool(candidates, size) if src != size else candidates
-    return grey.astype(np.float32) / 255.0, m.astype(np.float32), c.astype(np.float32)
+    grey = crop.resize(grey)
+    m = crop.resize(mask, nearest=True)
+    return grey.astype(np.float32) / 255.0, m.astype(np.float32), crop.point_map(candidates)
 
 
-def to_arrays(samples: list[Sample], size: int, grasp_radius_px: int) -> Arrays:
+def to_arrays(samples: list[Sample], size: int, grasp_radius_px: int,
+              crop_side: int | None = None) -> Arrays:
     segs, cands, grasps, masks, pts, ids = [], [], [], [], [], []
     for s in samples:
-        src = s.mask.shape[0]
-        grey, m, c = preprocess(s.seg, s.mask, s.candidates, size)
-        scale = size / src
-        left = (s.left[0] * scale, s.left[1] * scale)
-        right = (s.right[0] * scale, s.right[1] * scale)
-        radius = max(1, int(round(grasp_radius_px * scale)))
+        crop = crop_for(s.mask, size, crop_side)
+        cand_pts = np.column_stack(np.nonzero(s.candidates)[::-1])
+        grey, m, c = preprocess(s.seg, s.mask, cand_pts, crop)
+        left, right = crop.to_net(np.array([s.left, s.right], dtype=float))
+        radius = max(1, int(round(grasp_radius_px * crop.scale)))
         segs.append(grey)
         masks.append(m)
         cands.append(c)
-        grasps.append(grasp_map((size, size), [left, right], radius_px=radius).astype(np.float32))
-        pts.append([left[0] / size, left[1] / size, right[0] / size, right[1] / size])
+        grasps.append(grasp_map((size, size), [tuple(left), tuple(right)],
+                                radius_px=radius).astype(np.float32))
+        pts.append([*crop.to_unit(np.asarray(s.left, dtype=float)),
+                    *crop.to_unit(np.asarray(s.right, dtype=float))])
         ids.append(s.annotation.image_id)
     stack = lambda xs: np.stack(xs)[:, None].astype(np.float32)  # noqa: E731
     return Arrays(stack(segs), stack(cands), stack(grasps), stack(masks),

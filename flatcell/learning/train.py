@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -25,6 +26,7 @@ from flatcell.learning.networks import ActionNet, ProposalNet
 @dataclass(frozen=True)
 class TrainConfig:
     image_size: int = 128
+    crop_side: int | None = None  # crop ≥ this many source px around the fabric; None: whole image
     pn_width: int = 16
     an_widths: tuple[int, ...] = (32, 64, 128, 256)
     fusion: str = "attention"
@@ -113,7 +115,7 @@ def proposals(pn: ProposalNet, data: Arrays, device: str, batch: int = 64) -> to
 def outside_fraction(pred: torch.Tensor, mask: torch.Tensor) -> float:
     """Table 1's measure: the share of images with at least one predicted point off the mask."""
     size = mask.shape[-1]
-    px = (pred.clamp(0, 1) * (size - 1)).round().long()
+    px = (pred.clamp(0, 1) * size - 0.5).round().clamp(0, size - 1).long()  # Crop.from_unit
     n = torch.arange(len(pred))
     left = mask[n, 0, px[:, 1], px[:, 0]]
     right = mask[n, 0, px[:, 3], px[:, 2]]
@@ -183,7 +185,15 @@ def save_checkpoint(path: Path, trained: Trained, cfg: TrainConfig) -> None:
                 "config": asdict(cfg)}, path)
 
 
-def load_checkpoint(path: Path, device: str = "cpu") -> tuple[ProposalNet, ActionNet, TrainConfig]:
+class Checkpoint(NamedTuple):
+    pn: ProposalNet
+    an: ActionNet
+    cfg: TrainConfig
+    policy: dict[str, Any]  # decision options it ships with (see flatcell.policies.learned)
+
+
+def load_checkpoint(path: Path, device: str = "cpu") -> Checkpoint:
+    """A checkpoint as trained here or as shipped (half-precision weights load as float32)."""
     blob = torch.load(path, map_location=device, weights_only=True)
     cfg = TrainConfig(**{**blob["config"], "an_widths": tuple(blob["config"]["an_widths"]),
                          "device": device})
@@ -192,4 +202,4 @@ def load_checkpoint(path: Path, device: str = "cpu") -> tuple[ProposalNet, Actio
                    fusion=cfg.fusion)  # type: ignore[arg-type]
     pn.load_state_dict(blob["pn"])
     an.load_state_dict(blob["an"])
-    return pn.eval().to(device), an.eval().to(device), cfg
+    return Checkpoint(pn.eval().to(device), an.eval().to(device), cfg, blob.get("policy", {}))

@@ -23,6 +23,9 @@ class Policy(ABC):
     needs_cell = False  # True for policies that use what only a simulator knows
     last_map: np.ndarray | None = None  # the proposal map behind the last act (learned), for viewers
 
+    def reset(self) -> None:  # noqa: B027 - optional
+        """A new trial begins: forget what the last one taught (policies with memory)."""
+
     @abstractmethod
     def act(self, seen: Perception, rng: np.random.Generator) -> Action: ...
 

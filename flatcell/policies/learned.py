@@ -1,50 +1,144 @@
-"""A trained PN + AN checkpoint as a Policy: PN → I_grasp*, AN → a, optionally snapped.
+"""A trained PN + AN checkpoint as a Policy.
 
-Snapping puts each predicted point on the nearest candidate of its arm's side, so the
-action is always one a demonstrator could have chosen (and always on the fabric).
+Two ways to turn the networks into a decision (``decision``):
+
+- ``an`` (the paper): PN → I_grasp*, AN → a = [x_l, y_l, x_r, y_r]; with ``snap`` each point
+  goes to the nearest candidate of its arm's side, so the action is always one a demonstrator
+  could have picked (and always on the fabric).
+- ``pn`` (the authors' code's fallback): threshold I_grasp* near its maximum on each side of
+  the centre line, take the largest component there, and snap its centre to a candidate.
+
+Beyond the paper, ``avoid_repeats``: when the last operation left the coverage almost unchanged
+(``min_gain``), that pair is remembered as failed for the rest of the trial, and a decision
+that would pick (nearly) the same pair again takes the best pair of the PN map that is not
+near a failed one. A deterministic policy otherwise repeats a failed pull until the trial ends.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
+import cv2
 import numpy as np
 import torch
 
 from flatcell.cell import Action
-from flatcell.learning.data import preprocess
+from flatcell.learning.crop import Crop
+from flatcell.learning.data import crop_for, preprocess
 from flatcell.learning.train import load_checkpoint
 from flatcell.perception import Perception
 from flatcell.policies import Policy
-from flatcell.vision.maps import candidate_map
+
+Decision = Literal["an", "pn"]
+
+
+@dataclass(frozen=True)
+class Prediction:
+    action_px: np.ndarray  # the AN's raw [x_l, y_l, x_r, y_r] in source pixels
+    pn_map: np.ndarray  # I_grasp* at the network's size
+    crop: Crop
+
+
+def nearest(points: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    return points[int(np.argmin(np.linalg.norm(points - goal, axis=1)))]
 
 
 class LearnedPolicy(Policy):
     def __init__(self, checkpoint: Path, *, name: str = "learned", version: str = "0",
-                 snap: bool = True, device: str = "cpu") -> None:
+                 decision: Decision | None = None, snap: bool | None = None,
+                 avoid_repeats: bool | None = None, min_gain: float = 0.005,
+                 repeat_px: float = 12.0, device: str = "cpu") -> None:
+        """Options left as None take the checkpoint's own (a shipped policy's), else the
+        paper's decision (AN, snapped) with repeats avoided."""
         self.name = name
         self.version = version
-        self.snap = snap
         self.device = device
-        self.pn, self.an, self.cfg = load_checkpoint(checkpoint, device)
+        self.pn, self.an, self.cfg, own = load_checkpoint(checkpoint, device)
+        self.decision: Decision = decision or own.get("decision", "an")
+        self.snap = own.get("snap", True) if snap is None else snap
+        self.avoid_repeats = own.get("avoid_repeats", True) if avoid_repeats is None \
+            else avoid_repeats
+        self.min_gain = min_gain
+        self.repeat_px = repeat_px
+        self.pn = self.pn.to(memory_format=torch.channels_last)
+        self.an = self.an.to(memory_format=torch.channels_last)
+        self.reset()
 
-    @torch.no_grad()
-    def predict(self, seen: Perception) -> tuple[np.ndarray, np.ndarray]:
-        """(a in source pixels [x_l, y_l, x_r, y_r], I_grasp* at the network's size)."""
+    def reset(self) -> None:
+        self._failed: list[np.ndarray] = []
+        self._last: tuple[np.ndarray, float] | None = None
+
+    @torch.inference_mode()
+    def predict(self, seen: Perception) -> Prediction:
         seg = seen.segmentation
-        src = seg.mask.shape[0]
-        cmap = candidate_map(seg.mask.shape, seen.candidates.all)
-        grey, mask, cands = preprocess(seg.seg, seg.mask, cmap, self.cfg.image_size)
-        t = lambda a: torch.from_numpy(a)[None, None].to(self.device)  # noqa: E731
+        crop = crop_for(seg.mask, self.cfg.image_size, self.cfg.crop_side)
+        grey, mask, cands = preprocess(seg.seg, seg.mask, seen.candidates.all, crop)
+        t = lambda a: torch.from_numpy(a)[None, None].to(  # noqa: E731
+            self.device, memory_format=torch.channels_last)
         grasp = self.pn(t(grey), t(cands))
-        a = self.an(t(grey), grasp, t(mask))[0].cpu().numpy()
-        return a * (src - 1), grasp[0, 0].cpu().numpy()
+        a = self.an(t(grey), grasp, t(mask))[0].cpu().numpy().astype(float)
+        return Prediction(action_px=crop.from_unit(a.reshape(2, 2)).ravel(),
+                          pn_map=grasp[0, 0].cpu().numpy(), crop=crop)
+
+    def _pn_scores(self, pred: Prediction, points: np.ndarray) -> np.ndarray:
+        """I_grasp* at each candidate (the 3×3 maximum around its network pixel)."""
+        peak = cv2.dilate(pred.pn_map, np.ones((3, 3), np.uint8))
+        p = np.rint(pred.crop.to_net(points)).astype(int).clip(0, pred.pn_map.shape[0] - 1)
+        return peak[p[:, 1], p[:, 0]]
+
+    def _pn_point(self, pred: Prediction, points: np.ndarray, centre_x_net: float,
+                  left: bool, near_max: float = 0.7) -> np.ndarray:
+        """The authors' fallback on one side: the largest component above near_max × max."""
+        m = pred.pn_map.copy()
+        cols = np.arange(m.shape[1])
+        m[:, cols >= centre_x_net if left else cols <= centre_x_net] = 0.0
+        if m.max() <= 0:
+            return points[int(np.argmax(self._pn_scores(pred, points)))]
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(
+            (m >= near_max * m.max()).astype(np.uint8), connectivity=8)
+        best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        ys, xs = np.nonzero(labels == best)
+        w = m[ys, xs]
+        centre = pred.crop.to_source(np.array([(xs * w).sum(), (ys * w).sum()]) / w.sum())
+        return nearest(points, centre)
+
+    def _decide(self, seen: Perception, pred: Prediction) -> np.ndarray:
+        c = seen.candidates
+        if self.decision == "pn":
+            mid = float(pred.crop.to_net(np.array([c.center_x, 0.0]))[0])
+            return np.concatenate([self._pn_point(pred, c.left, mid, True),
+                                   self._pn_point(pred, c.right, mid, False)]).astype(float)
+        a = pred.action_px
+        if self.snap:
+            a = np.concatenate([nearest(c.left, a[:2]), nearest(c.right, a[2:])]).astype(float)
+        return a
+
+    def _is_failed(self, a: np.ndarray) -> bool:
+        return any(np.linalg.norm(a[:2] - f[:2]) <= self.repeat_px
+                   and np.linalg.norm(a[2:] - f[2:]) <= self.repeat_px for f in self._failed)
+
+    def _next_best(self, seen: Perception, pred: Prediction) -> np.ndarray | None:
+        """The best candidate pair by the PN map (sum of both points') not near a failed pair."""
+        c = seen.candidates
+        sl, sr = self._pn_scores(pred, c.left), self._pn_scores(pred, c.right)
+        for flat in np.argsort(-(sl[:, None] + sr[None, :]), axis=None):
+            i, j = np.unravel_index(flat, (len(sl), len(sr)))
+            a = np.concatenate([c.left[i], c.right[j]]).astype(float)
+            if not self._is_failed(a):
+                return a
+        return None
 
     def act(self, seen: Perception, rng: np.random.Generator) -> Action:
-        a, self.last_map = self.predict(seen)
-        left, right = a[:2], a[2:]
-        if self.snap:
-            c = seen.candidates
-            left = c.left[np.argmin(np.linalg.norm(c.left - left, axis=1))]
-            right = c.right[np.argmin(np.linalg.norm(c.right - right, axis=1))]
-        return Action(left=(float(left[0]), float(left[1])), right=(float(right[0]), float(right[1])))
+        pred = self.predict(seen)
+        self.last_map = pred.crop.to_source_map(pred.pn_map, seen.segmentation.mask.shape)
+        a = self._decide(seen, pred)
+        if self.avoid_repeats:
+            if self._last is not None and seen.coverage - self._last[1] < self.min_gain:
+                self._failed.append(self._last[0])
+            if self._is_failed(a):
+                alternative = self._next_best(seen, pred)
+                a = a if alternative is None else alternative  # None: every pair has failed
+            self._last = (a, seen.coverage)
+        return Action.from_array(a)

@@ -1,0 +1,94 @@
+"""Where imitation loses to the oracle it learned from: the gap, part by part, on held-out starts.
+
+For each held-out simulated start (seeds no labelling job uses): the oracle's label and what
+executing it gives (the ceiling of imitation on this data), then each checkpoint's decision
+variants from the same start — the AN's raw points, the AN snapped to candidates, the PN map
+alone (the authors' fallback) — each executed once: one-operation success, the coverage after,
+and how far each point lands from the label (pixels and candidate spacings).
+
+Checkpoints: the shipped `learned/il@1` (models/), plus any named in
+``FLATCELL_BENCH_CHECKPOINTS`` as ``name=path,name=path``.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flatcell.cell import SUCCESS_COVERAGE, Action
+from flatcell.perception import perceive
+from flatcell.policies.learned import LearnedPolicy
+from flatcell.policies.shipped import SHIPPED
+from sim.cell import SimCell
+from sim.oracle import Oracle
+
+HELD_OUT_SEED = 60_000  # Table 1's held-out starts: no labelling or evaluation job uses them
+SPACING_PX = 12
+VARIANTS: dict[str, dict[str, Any]] = {
+    "an_raw": {"decision": "an", "snap": False},
+    "an_snapped": {"decision": "an", "snap": True},
+    "pn_alone": {"decision": "pn"},
+}
+
+
+def checkpoints() -> dict[str, Path]:
+    found = {f"learned/{s.name}@{s.version}": s.path for s in SHIPPED if s.path.exists()}
+    for item in filter(None, os.environ.get("FLATCELL_BENCH_CHECKPOINTS", "").split(",")):
+        name, _, path = item.partition("=")
+        found[name] = Path(path)
+    return found
+
+
+def _summary(after: list[float], dist: list[float]) -> dict[str, float]:
+    d = np.array(dist) if dist else np.zeros(1)
+    return {"one_op_success": round(float(np.mean(np.array(after) >= SUCCESS_COVERAGE)), 3),
+            "median_coverage_after": round(float(np.median(after)), 3),
+            "point_error_px_median": round(float(np.median(d)), 1),
+            "point_error_px_mean": round(float(np.mean(d)), 1),
+            "point_error_spacings_median": round(float(np.median(d)) / SPACING_PX, 2)}
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    n = 4 if quick else 50
+    seeds = list(range(HELD_OUT_SEED, HELD_OUT_SEED + n))
+    nets = checkpoints()
+    policies = {(name, v): LearnedPolicy(path, avoid_repeats=False, **opts)
+                for name, path in nets.items() for v, opts in VARIANTS.items()}
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as lib:
+        cell = SimCell("I", library=Path(lib))  # a seed's second reset is the same state
+        oracle = Oracle(cell, spacing_px=SPACING_PX)
+        label_after: list[float] = []
+        after: dict[tuple[str, str], list[float]] = {k: [] for k in policies}
+        dist: dict[tuple[str, str], list[float]] = {k: [] for k in policies}
+        for seed in seeds:
+            obs = cell.reset(seed)
+            seen = perceive(obs.image, full_area_px=cell.full_area_px, spacing_px=SPACING_PX)
+            choice = oracle.choose(obs)
+            label = choice.action.as_array()
+            label_after.append(choice.coverage_after)
+            for key, policy in policies.items():
+                obs = cell.reset(seed)
+                action = policy.act(seen, np.random.default_rng(seed)).as_array()
+                err = np.linalg.norm((action - label).reshape(2, 2), axis=1)
+                dist[key].extend(err.tolist())
+                ok = cell.execute(Action.from_array(action)).ok
+                after[key].append(oracle.coverage(cell.observe()) if ok else seen.coverage)
+        cell.close()
+    out: dict[str, Any] = {
+        "bench": "imitation", "seeds": f"{seeds[0]}–{seeds[-1]}", "trials": n,
+        "label_executed": {"one_op_success": round(float(np.mean(
+            np.array(label_after) >= SUCCESS_COVERAGE)), 3),
+            "median_coverage_after": round(float(np.median(label_after)), 3)},
+        "checkpoints": {},
+    }
+    for (name, variant), _ in policies.items():
+        out["checkpoints"].setdefault(name, {})[variant] = _summary(after[(name, variant)],
+                                                                    dist[(name, variant)])
+    out["wall_s"] = round(time.perf_counter() - t0, 1)
+    return out

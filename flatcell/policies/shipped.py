@@ -1,0 +1,79 @@
+"""Policies that ship with the project (models/*.pt with a model card beside each).
+
+`flatcell bootstrap` registers each as `learned/NAME@VERSION` on first run: the checkpoint is
+copied into the data directory (so a data directory stays self-contained), and its settings,
+figures and training curves, stored in the checkpoint, become the policy version's rows.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from flatcell.db.models import PolicyVersion, TrainingMetric
+from flatcell.errors import InvalidInput
+from flatcell.jobs.service import register_policy_version
+
+MODELS = Path(__file__).resolve().parents[2] / "models"
+
+
+@dataclass(frozen=True)
+class Shipped:
+    name: str
+    version: int
+    path: Path
+
+    @property
+    def policy_name(self) -> str:
+        return f"learned/{self.name}@{self.version}"
+
+
+SHIPPED = (Shipped("il", 1, MODELS / "il-1.pt"),)
+
+
+def register_shipped(session: Session, data_dir: Path) -> list[str]:
+    """Register every shipped policy not registered yet; returns the names it added."""
+    added = []
+    for item in SHIPPED:
+        if not item.path.exists() or session.scalar(select(PolicyVersion).where(
+                PolicyVersion.name == item.name, PolicyVersion.version == item.version)):
+            continue
+        blob = torch.load(item.path, map_location="cpu", weights_only=True)
+        rel = f"checkpoints/{item.name}-v{item.version}.pt"
+        (data_dir / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(item.path, data_dir / rel)
+        register_policy_version(
+            session, name=item.name, version=item.version, checkpoint=rel,
+            config={**blob["config"], "policy": blob.get("policy", {})},
+            summary={**blob.get("summary", {}), "shipped": item.path.name},
+            curves=blob.get("curves", {}))
+        added.append(item.policy_name)
+    return added
+
+
+def pack(session: Session, data_dir: Path, policy: str, out: Path, *,
+         options: dict[str, Any], extra: dict[str, Any] | None = None) -> int:
+    """Write learned/NAME@V as a shippable file: half-precision weights, its settings, decision
+    options, summary and curves in one blob. Returns the file's size in bytes."""
+    from flatcell.jobs.service import learned_policy
+
+    row = learned_policy(session, policy)
+    if row is None:
+        raise InvalidInput(f"unknown policy {policy!r}")
+    blob = torch.load(data_dir / row.checkpoint, map_location="cpu", weights_only=True)
+    half = {net: {k: v.half() if v.is_floating_point() else v for k, v in blob[net].items()}
+            for net in ("pn", "an")}
+    curves: dict[str, dict[str, list[float]]] = {}
+    for m in session.scalars(select(TrainingMetric).where(TrainingMetric.policy_id == row.id)
+                             .order_by(TrainingMetric.epoch)):
+        curves.setdefault(m.network, {}).setdefault(m.name, []).append(m.value)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({**half, "config": blob["config"], "policy": options, "curves": curves,
+                "summary": {**(row.summary or {}), **(extra or {}), "trained_as": policy}}, out)
+    return out.stat().st_size
