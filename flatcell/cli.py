@@ -208,7 +208,8 @@ def bootstrap(
     generate: Annotated[int, typer.Option(help="simulated fabrics to render on an empty queue")] = 40,
     synthetic: Annotated[int, typer.Option(help="or synthetic images, added at once")] = 0,
 ) -> None:
-    """First-run setup for `make run`: starter keys and something to label on an empty database."""
+    """First-run setup for `make run`: starter keys, the shipped policies, and something to
+    label on an empty database."""
     from sqlalchemy import func, select
 
     from flatcell.auth import create_key
@@ -232,6 +233,10 @@ def bootstrap(
             job, _ = create_job(session, "generate", {"count": generate}, created_by=None,
                                 idempotency_key="bootstrap-generate")
             err.print(f"queued job {job.id}: render {generate} simulated fabrics to label")
+        from flatcell.policies.shipped import register_shipped
+
+        for name in register_shipped(session, settings.data_dir):
+            err.print(f"registered the shipped policy {name}")
     db.dispose()
     if empty and synthetic:
         synth_images(synthetic, seed=0)
@@ -600,6 +605,24 @@ def evaluate(
                       f"{r['one_op_success_rate']:.0%}", f"{r['mean_operations']:.2f}",
                       f"{r['std_operations']:.2f}", f"{r['min_operations']}–{r['max_operations']}")
     Console().print(table)
+
+
+@app.command()
+def ship(
+    policy: Annotated[str, typer.Argument(help="the trained learned/NAME@V")],
+    out: Annotated[Path, typer.Option(help="where the shippable file goes")],
+    decision: Annotated[str, typer.Option(help="an (the paper) or pn (the PN map alone)")] = "an",
+    avoid_repeats: Annotated[bool, typer.Option(help="never repeat a pull that did nothing")] = True,
+) -> None:
+    """Pack a trained policy for the repository: half-precision weights, settings, curves."""
+    from flatcell.policies.shipped import pack
+
+    if decision not in ("an", "pn"):
+        _fail(f"unknown decision {decision!r}; use an or pn")
+    with _session() as s:
+        size = pack(s, get_settings().data_dir, policy, out,
+                    options={"decision": decision, "avoid_repeats": avoid_repeats})
+    err.print(f"{policy} → {out} ({size / 2**20:.1f} MiB)")
 
 
 @app.command()

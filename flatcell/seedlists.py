@@ -12,7 +12,7 @@ from sqlalchemy.orm import Session
 from flatcell.db.models import SeedList
 from flatcell.errors import Conflict, InvalidInput, NotFound
 
-SEED_LIMIT = 2**32
+SEED_LIMIT = 2**31  # trials store the seed in a 32-bit INTEGER column (PostgreSQL)
 MAX_SEEDS = 100_000
 _NAME = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 _INTEGER = re.compile(r"[+-]?[0-9]+")  # ASCII digits only: int() would also take "1_0" or "٣"

@@ -279,7 +279,7 @@ class SeedListCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     name: StrictStr = Field(description="1 to 64 of A-Z a-z 0-9 _ . -")
-    seeds: list[StrictInt] = Field(description="distinct seeds, 0 <= seed < 2**32, at most 100000")
+    seeds: list[StrictInt] = Field(description="distinct seeds, 0 <= seed < 2**31, at most 100000")
 
 
 class SeedListSummary(BaseModel):

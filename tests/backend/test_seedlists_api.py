@@ -47,7 +47,7 @@ def test_create_then_read(as_role: dict[str, httpx.Client]) -> None:
         ({"name": "s", "seeds": []}, "at least one seed"),
         ({"name": "s", "seeds": [4, 8, 4]}, "seeds[2]: seed 4 is listed twice"),
         ({"name": "s", "seeds": [-1]}, "seed -1 is negative"),
-        ({"name": "s", "seeds": [2**32]}, "too large"),
+        ({"name": "s", "seeds": [2**31]}, "too large"),
         ({"name": "a/b", "seeds": [1]}, "seed list name 'a/b'"),
         ({"name": "", "seeds": [1]}, "seed list name ''"),
         ({"name": 5, "seeds": [1]}, "name: Input should be a valid string"),

@@ -17,7 +17,7 @@ def names(db: Database) -> list[str]:
 
 
 def test_parse_skips_blank_lines_and_whitespace() -> None:
-    assert parse_seed_file("7\n\n  12  \n\t\n0\n4294967295\n") == [7, 12, 0, 4294967295]
+    assert parse_seed_file("7\n\n  12  \n\t\n0\n2147483647\n") == [7, 12, 0, 2147483647]
 
 
 @pytest.mark.parametrize(
@@ -26,7 +26,7 @@ def test_parse_skips_blank_lines_and_whitespace() -> None:
         ("1\n2\nabc\n", "line 3: 'abc' is not an integer"),
         ("1\n2.5\n", "line 2: '2.5' is not an integer"),
         ("1\n\n-4\n", "line 3: seed -4 is negative"),
-        ("4294967296\n", "line 1: seed 4294967296 is too large"),
+        ("2147483648\n", "line 1: seed 2147483648 is too large"),
         ("5\n6\n\n5\n", "lines 1 and 4: seed 5 is listed twice"),
         ("", "the file holds no seeds"),
         ("\n   \n\n", "the file holds no seeds"),
@@ -57,7 +57,7 @@ def test_create_and_refuse_a_taken_name(db: Database) -> None:
         ("dup", [1, 2, 1], "seed 1 is listed twice"),
         ("empty", [], "at least one seed"),
         ("neg", [1, -1], "seed -1 is negative"),
-        ("big", [2**32], "too large"),
+        ("big", [2**31], "too large"),
         ("flag", [True], "is not an integer"),
         ("many", list(range(100_001)), "at most 100000 seeds"),
         ("has space", [1], "seed list name 'has space'"),
