@@ -33,6 +33,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "an_raw": {"decision": "an", "snap": False},
     "an_snapped": {"decision": "an", "snap": True},
     "pn_alone": {"decision": "pn"},
+    "an_raw_tta": {"decision": "an", "snap": False, "tta": True},
+    "an_snapped_tta": {"decision": "an", "snap": True, "tta": True},
+    "pn_alone_tta": {"decision": "pn", "tta": True},
 }
 
 
@@ -53,8 +56,8 @@ def _summary(after: list[float], dist: list[float]) -> dict[str, float]:
             "point_error_spacings_median": round(float(np.median(d)) / SPACING_PX, 2)}
 
 
-def run(quick: bool = False) -> dict[str, Any]:
-    n = 4 if quick else 50
+def run(quick: bool = False, n: int | None = None) -> dict[str, Any]:
+    n = n or (4 if quick else 50)
     seeds = list(range(HELD_OUT_SEED, HELD_OUT_SEED + n))
     nets = checkpoints()
     policies = {(name, v): LearnedPolicy(path, avoid_repeats=False, **opts)
@@ -81,13 +84,13 @@ def run(quick: bool = False) -> dict[str, Any]:
                 after[key].append(oracle.coverage(cell.observe()) if ok else seen.coverage)
         cell.close()
     out: dict[str, Any] = {
-        "bench": "imitation", "seeds": f"{seeds[0]}–{seeds[-1]}", "trials": n,
+        "bench": "imitation", "seeds": f"{seeds[0]}-{seeds[-1]}", "trials": n,
         "label_executed": {"one_op_success": round(float(np.mean(
             np.array(label_after) >= SUCCESS_COVERAGE)), 3),
             "median_coverage_after": round(float(np.median(label_after)), 3)},
         "checkpoints": {},
     }
-    for (name, variant), _ in policies.items():
+    for name, variant in policies:
         out["checkpoints"].setdefault(name, {})[variant] = _summary(after[(name, variant)],
                                                                     dist[(name, variant)])
     out["wall_s"] = round(time.perf_counter() - t0, 1)

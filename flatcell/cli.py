@@ -430,7 +430,9 @@ def jobs_cancel(job_id: int) -> None:
 @app.command()
 def train(
     name: Annotated[str, typer.Option(help="policy name; versions count up")] = "pa",
-    image_size: Annotated[int, typer.Option(help="training resolution (paper: 256)")] = 128,
+    image_size: Annotated[int, typer.Option(help="the networks' input side (paper: 256)")] = 64,
+    crop_side: Annotated[int, typer.Option(help="crop at least this many px around the fabric; "
+                                           "0: the whole image (paper)")] = 160,
     pn_epochs: Annotated[int, typer.Option(help="paper: 200")] = 40,
     an_epochs: Annotated[int, typer.Option(help="paper: 150")] = 40,
     proj_from_epoch: Annotated[int, typer.Option(help="L_proj joins the MSE here")] = 31,
@@ -439,6 +441,11 @@ def train(
     max_samples: Annotated[int | None, typer.Option()] = None,
     pn_from: Annotated[str | None, typer.Option(help="reuse learned/NAME@V's PN")] = None,
     pn_width: Annotated[int, typer.Option(help="PN base width (authors: 16)")] = 16,
+    pn_batch: int = 32,
+    an_batch: int = 32,
+    pn_lr: Annotated[float, typer.Option(help="paper: 5e-4")] = 1e-3,
+    an_lr: Annotated[float, typer.Option(help="paper: 1e-4")] = 3e-4,
+    min_grasp_radius: Annotated[int, typer.Option(help="PN target disc radius, network px")] = 2,
     device: Annotated[str, typer.Option(help="cpu or cuda")] = "cpu",
     seed: int = 0,
 ) -> None:
@@ -448,11 +455,14 @@ def train(
     from flatcell.jobs.service import claim, create_job
     from worker.runner import Worker
 
-    params = {"name": name, "image_size": image_size, "pn_epochs": pn_epochs,
+    params = {"name": name, "image_size": image_size, "crop_side": crop_side or None,
+              "pn_epochs": pn_epochs,
               "an_epochs": an_epochs, "proj_from_epoch": proj_from_epoch,
               "use_projection": projection, "sources": sources.split(","),
               "max_samples": max_samples, "device": device, "seed": seed,
-              "pn_from": pn_from, "pn_width": pn_width}
+              "pn_from": pn_from, "pn_width": pn_width, "pn_batch": pn_batch,
+              "an_batch": an_batch, "pn_lr": pn_lr, "an_lr": an_lr,
+              "min_grasp_radius": min_grasp_radius}
     w = Worker(get_settings(), worker_id=f"cli-train-{os.getpid()}")
     with _session(write=True) as s:  # created and claimed at once: no worker can take it
         job_id = create_job(s, "train", params, created_by=None)[0].id
@@ -613,6 +623,7 @@ def ship(
     out: Annotated[Path, typer.Option(help="where the shippable file goes")],
     decision: Annotated[str, typer.Option(help="an (the paper) or pn (the PN map alone)")] = "an",
     avoid_repeats: Annotated[bool, typer.Option(help="never repeat a pull that did nothing")] = True,
+    tta: Annotated[bool, typer.Option(help="average over the image's flips")] = False,
 ) -> None:
     """Pack a trained policy for the repository: half-precision weights, settings, curves."""
     from flatcell.policies.shipped import pack
@@ -621,7 +632,7 @@ def ship(
         _fail(f"unknown decision {decision!r}; use an or pn")
     with _session() as s:
         size = pack(s, get_settings().data_dir, policy, out,
-                    options={"decision": decision, "avoid_repeats": avoid_repeats})
+                    options={"decision": decision, "avoid_repeats": avoid_repeats, "tta": tta})
     err.print(f"{policy} → {out} ({size / 2**20:.1f} MiB)")
 
 

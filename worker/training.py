@@ -17,10 +17,12 @@ from worker.context import JobContext
 
 def run_train(ctx: JobContext, job: Job) -> dict:
     p = job.params
-    cfg = TrainConfig(image_size=p["image_size"], crop_side=p["crop_side"], pn_width=p["pn_width"],
+    cfg = TrainConfig(image_size=p["image_size"], crop_side=p["crop_side"],
+                      min_grasp_radius=p["min_grasp_radius"], pn_width=p["pn_width"],
                       pn_epochs=p["pn_epochs"], an_epochs=p["an_epochs"],
                       proj_from_epoch=p["proj_from_epoch"], use_projection=p["use_projection"],
                       fusion=p["fusion"], pn_batch=p["pn_batch"], an_batch=p["an_batch"],
+                      pn_lr=p["pn_lr"], an_lr=p["an_lr"],
                       seed=p["seed"], device=p["device"])
     with ctx.db.session() as s:
         anns = exportable(s, sources=tuple(AnnotationSource(x) for x in p["sources"]))
@@ -30,7 +32,7 @@ def run_train(ctx: JobContext, job: Job) -> dict:
             raise InvalidInput(f"only {len(anns)} labelled images from {p['sources']}; "
                                f"label more (or run a label-oracle job) first")
         data = to_arrays(list(samples(anns, ctx.store, ctx.settings)), cfg.image_size,
-                         ctx.settings.grasp_radius_px, cfg.crop_side)
+                         ctx.settings.grasp_radius_px, cfg.crop_side, cfg.min_grasp_radius)
     train, val = split(data, cfg.val_fraction, cfg.seed)
     pn = None
     if p["pn_from"]:

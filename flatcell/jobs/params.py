@@ -21,7 +21,8 @@ LEARNED_PREFIX = "learned/"
 # Decision options a learned policy takes after its name: learned/il@1?decision=an&avoid_repeats=false
 LEARNED_OPTIONS: dict[str, tuple[str, ...]] = {"decision": ("an", "pn"),
                                                "snap": ("true", "false"),
-                                               "avoid_repeats": ("true", "false")}
+                                               "avoid_repeats": ("true", "false"),
+                                               "tta": ("true", "false")}
 
 
 def parse_learned(name: str) -> tuple[str, dict[str, str | bool]]:
@@ -123,18 +124,22 @@ class TrainParams(_Params):
     name: str = Field("pa", min_length=1, max_length=48, pattern=r"^[A-Za-z0-9_-]+$")
     sources: list[Literal["human", "oracle"]] = Field(default_factory=lambda: ["human", "oracle"],
                                                       min_length=1)
-    image_size: int = Field(128, ge=32, le=512)
+    image_size: int = Field(64, ge=32, le=512)
     crop_side: int | None = Field(160, ge=32, le=2048,
                                   description="the networks see a crop of at least this many "
                                   "source pixels around the fabric; null: the whole image")
+    min_grasp_radius: int = Field(2, ge=1, le=16, description="the PN's target discs are at "
+                                  "least this many network pixels in radius")
     pn_width: int = Field(16, ge=2, le=128)
     pn_epochs: int = Field(40, ge=1, le=1000)
     an_epochs: int = Field(40, ge=1, le=1000)
     proj_from_epoch: int = Field(31, ge=1)
     use_projection: bool = True
     fusion: Literal["attention", "gating"] = "attention"
-    pn_batch: int = Field(64, ge=1, le=1024)
+    pn_batch: int = Field(32, ge=1, le=1024)
     an_batch: int = Field(32, ge=1, le=1024)
+    pn_lr: float = Field(1e-3, gt=0, le=1, description="paper: 5e-4")
+    an_lr: float = Field(3e-4, gt=0, le=1, description="paper: 1e-4")
     max_samples: int | None = Field(None, ge=2)
     pn_from: str | None = Field(None, description="reuse the PN of learned/NAME@VERSION "
                                 "(same data and seed: an AN-only ablation)")

@@ -63,14 +63,16 @@ def preprocess(seg_rgb: np.ndarray, mask: np.ndarray, candidates: np.ndarray,
 
 
 def to_arrays(samples: list[Sample], size: int, grasp_radius_px: int,
-              crop_side: int | None = None) -> Arrays:
+              crop_side: int | None = None, min_radius: int = 1) -> Arrays:
+    """``grasp_radius_px`` is I_grasp's disc radius in source pixels; at the network's scale it
+    is never under ``min_radius`` network pixels (a 1-px disc gives the PN little to learn)."""
     segs, cands, grasps, masks, pts, ids = [], [], [], [], [], []
     for s in samples:
         crop = crop_for(s.mask, size, crop_side)
         cand_pts = np.column_stack(np.nonzero(s.candidates)[::-1])
         grey, m, c = preprocess(s.seg, s.mask, cand_pts, crop)
         left, right = crop.to_net(np.array([s.left, s.right], dtype=float))
-        radius = max(1, int(round(grasp_radius_px * crop.scale)))
+        radius = max(min_radius, round(grasp_radius_px * crop.scale))
         segs.append(grey)
         masks.append(m)
         cands.append(c)
@@ -79,7 +81,7 @@ def to_arrays(samples: list[Sample], size: int, grasp_radius_px: int,
         pts.append([*crop.to_unit(np.asarray(s.left, dtype=float)),
                     *crop.to_unit(np.asarray(s.right, dtype=float))])
         ids.append(s.annotation.image_id)
-    stack = lambda xs: np.stack(xs)[:, None].astype(np.float32)  # noqa: E731
+    stack = lambda xs: np.stack(xs)[:, None].astype(np.float32)
     return Arrays(stack(segs), stack(cands), stack(grasps), stack(masks),
                   np.array(pts, dtype=np.float32), np.array(ids))
 
@@ -94,22 +96,27 @@ def split(data: Arrays, val_fraction: float, seed: int) -> tuple[Arrays, Arrays]
     return data.subset(np.nonzero(~is_val)[0]), data.subset(np.nonzero(is_val)[0])
 
 
-def flip_batch(batch: dict[str, torch.Tensor], hflip: torch.Tensor,
-               vflip: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Per-sample flips. Horizontal: x → 1 − x and left ↔ right. Vertical: y → 1 − y."""
-    out = {}
-    for k in ("seg", "candidates", "grasp", "mask"):
-        x = batch[k]
-        x = torch.where(hflip[:, None, None, None], x.flip(-1), x)
-        out[k] = torch.where(vflip[:, None, None, None], x.flip(-2), x)
-    p = batch["points"].clone()
+def flip_points(points: torch.Tensor, hflip: torch.Tensor, vflip: torch.Tensor) -> torch.Tensor:
+    """Actions (B, 4) under per-sample flips. Horizontal: x → 1 − x and left ↔ right (the left
+    point stays the left arm's). Vertical: y → 1 − y. Each flip is its own inverse."""
+    xl, yl, xr, yr = points.unbind(1)
     h = hflip
-    xl, yl, xr, yr = p[:, 0].clone(), p[:, 1].clone(), p[:, 2].clone(), p[:, 3].clone()
-    p[:, 0] = torch.where(h, 1 - xr, xl)
-    p[:, 1] = torch.where(h, yr, yl)
-    p[:, 2] = torch.where(h, 1 - xl, xr)
-    p[:, 3] = torch.where(h, yl, yr)
+    p = torch.stack([torch.where(h, 1 - xr, xl), torch.where(h, yr, yl),
+                     torch.where(h, 1 - xl, xr), torch.where(h, yl, yr)], dim=1)
     p[:, 1] = torch.where(vflip, 1 - p[:, 1], p[:, 1])
     p[:, 3] = torch.where(vflip, 1 - p[:, 3], p[:, 3])
-    out["points"] = p
+    return p
+
+
+def flip_images(x: torch.Tensor, hflip: torch.Tensor, vflip: torch.Tensor) -> torch.Tensor:
+    """(B, C, H, W) under per-sample flips."""
+    x = torch.where(hflip[:, None, None, None], x.flip(-1), x)
+    return torch.where(vflip[:, None, None, None], x.flip(-2), x)
+
+
+def flip_batch(batch: dict[str, torch.Tensor], hflip: torch.Tensor,
+               vflip: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Per-sample flips of a training batch: its images and its actions."""
+    out = {k: flip_images(batch[k], hflip, vflip) for k in ("seg", "candidates", "grasp", "mask")}
+    out["points"] = flip_points(batch["points"], hflip, vflip)
     return out

@@ -27,6 +27,7 @@ from flatcell.learning.networks import ActionNet, ProposalNet
 class TrainConfig:
     image_size: int = 128
     crop_side: int | None = None  # crop ≥ this many source px around the fabric; None: whole image
+    min_grasp_radius: int = 1  # the PN's target discs are at least this wide, in network px
     pn_width: int = 16
     an_widths: tuple[int, ...] = (32, 64, 128, 256)
     fusion: str = "attention"

@@ -23,7 +23,7 @@ class Policy(ABC):
     needs_cell = False  # True for policies that use what only a simulator knows
     last_map: np.ndarray | None = None  # the proposal map behind the last act (learned), for viewers
 
-    def reset(self) -> None:  # noqa: B027 - optional
+    def reset(self) -> None:
         """A new trial begins: forget what the last one taught (policies with memory)."""
 
     @abstractmethod

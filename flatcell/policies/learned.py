@@ -4,7 +4,8 @@ Two ways to turn the networks into a decision (``decision``):
 
 - ``an`` (the paper): PN → I_grasp*, AN → a = [x_l, y_l, x_r, y_r]; with ``snap`` each point
   goes to the nearest candidate of its arm's side, so the action is always one a demonstrator
-  could have picked (and always on the fabric).
+  could have picked. Without it the AN's points are used as they are, except that a point off
+  the fabric mask is snapped (a pad never presses the bare table).
 - ``pn`` (the authors' code's fallback): threshold I_grasp* near its maximum on each side of
   the centre line, take the largest component there, and snap its centre to a candidate.
 
@@ -12,6 +13,9 @@ Beyond the paper, ``avoid_repeats``: when the last operation left the coverage a
 (``min_gain``), that pair is remembered as failed for the rest of the trial, and a decision
 that would pick (nearly) the same pair again takes the best pair of the PN map that is not
 near a failed one. A deterministic policy otherwise repeats a failed pull until the trial ends.
+
+``tta``: the networks see the image and its three flips in one batch; the maps and actions are
+flipped back and averaged (a steadier decision for about twice the time).
 """
 
 from __future__ import annotations
@@ -26,12 +30,13 @@ import torch
 
 from flatcell.cell import Action
 from flatcell.learning.crop import Crop
-from flatcell.learning.data import crop_for, preprocess
+from flatcell.learning.data import crop_for, flip_images, flip_points, preprocess
 from flatcell.learning.train import load_checkpoint
 from flatcell.perception import Perception
 from flatcell.policies import Policy
 
 Decision = Literal["an", "pn"]
+TTA_FLIPS = (torch.tensor([False, True, False, True]), torch.tensor([False, False, True, True]))
 
 
 @dataclass(frozen=True)
@@ -48,7 +53,8 @@ def nearest(points: np.ndarray, goal: np.ndarray) -> np.ndarray:
 class LearnedPolicy(Policy):
     def __init__(self, checkpoint: Path, *, name: str = "learned", version: str = "0",
                  decision: Decision | None = None, snap: bool | None = None,
-                 avoid_repeats: bool | None = None, min_gain: float = 0.005,
+                 avoid_repeats: bool | None = None, tta: bool | None = None,
+                 min_gain: float = 0.005,
                  repeat_px: float = 12.0, device: str = "cpu") -> None:
         """Options left as None take the checkpoint's own (a shipped policy's), else the
         paper's decision (AN, snapped) with repeats avoided."""
@@ -60,6 +66,7 @@ class LearnedPolicy(Policy):
         self.snap = own.get("snap", True) if snap is None else snap
         self.avoid_repeats = own.get("avoid_repeats", True) if avoid_repeats is None \
             else avoid_repeats
+        self.tta = own.get("tta", False) if tta is None else tta
         self.min_gain = min_gain
         self.repeat_px = repeat_px
         self.pn = self.pn.to(memory_format=torch.channels_last)
@@ -75,11 +82,19 @@ class LearnedPolicy(Policy):
         seg = seen.segmentation
         crop = crop_for(seg.mask, self.cfg.image_size, self.cfg.crop_side)
         grey, mask, cands = preprocess(seg.seg, seg.mask, seen.candidates.all, crop)
-        t = lambda a: torch.from_numpy(a)[None, None].to(  # noqa: E731
+        t = lambda a: torch.from_numpy(a)[None, None].to(
             self.device, memory_format=torch.channels_last)
-        grasp = self.pn(t(grey), t(cands))
-        a = self.an(t(grey), grasp, t(mask))[0].cpu().numpy().astype(float)
-        return Prediction(action_px=crop.from_unit(a.reshape(2, 2)).ravel(),
+        x, c, m = t(grey), t(cands), t(mask)
+        if self.tta:  # the four flips in one batch, each answer flipped back, then averaged
+            h, v = TTA_FLIPS
+            x, c, m = (flip_images(z.expand(4, -1, -1, -1), h, v) for z in (x, c, m))
+        grasp = self.pn(x, c)
+        a = self.an(x, grasp, m)
+        if self.tta:
+            grasp = flip_images(grasp, h, v).mean(0, keepdim=True)
+            a = flip_points(a, h, v).mean(0, keepdim=True)
+        a_np = a[0].cpu().numpy().astype(float)
+        return Prediction(action_px=crop.from_unit(a_np.reshape(2, 2)).ravel(),
                           pn_map=grasp[0, 0].cpu().numpy(), crop=crop)
 
     def _pn_scores(self, pred: Prediction, points: np.ndarray) -> np.ndarray:
@@ -96,7 +111,7 @@ class LearnedPolicy(Policy):
         m[:, cols >= centre_x_net if left else cols <= centre_x_net] = 0.0
         if m.max() <= 0:
             return points[int(np.argmax(self._pn_scores(pred, points)))]
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(
             (m >= near_max * m.max()).astype(np.uint8), connectivity=8)
         best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
         ys, xs = np.nonzero(labels == best)
@@ -110,9 +125,12 @@ class LearnedPolicy(Policy):
             mid = float(pred.crop.to_net(np.array([c.center_x, 0.0]))[0])
             return np.concatenate([self._pn_point(pred, c.left, mid, True),
                                    self._pn_point(pred, c.right, mid, False)]).astype(float)
-        a = pred.action_px
-        if self.snap:
-            a = np.concatenate([nearest(c.left, a[:2]), nearest(c.right, a[2:])]).astype(float)
+        a = pred.action_px.copy()
+        mask = seen.segmentation.mask
+        for side, points in ((slice(0, 2), c.left), (slice(2, 4), c.right)):
+            x, y = np.clip(np.rint(a[side]), 0, np.array(mask.shape[::-1]) - 1).astype(int)
+            if self.snap or not mask[y, x]:  # unsnapped points still never press bare table
+                a[side] = nearest(points, a[side])
         return a
 
     def _is_failed(self, a: np.ndarray) -> bool:

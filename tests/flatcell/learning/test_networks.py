@@ -78,6 +78,15 @@ def test_a_horizontal_flip_swaps_left_and_right() -> None:
     assert torch.allclose(v["points"][:, [1, 3]], 1 - data["points"][:, [1, 3]])
 
 
+def test_each_flip_undoes_itself() -> None:
+    """What test-time flips rely on: flipping an answer back gives the answer to the original."""
+    data = tiny(4).tensors()
+    h, v = torch.tensor([True, False, True, False]), torch.tensor([False, True, True, False])
+    twice = flip_batch(flip_batch(data, h, v), h, v)
+    for key, value in data.items():
+        assert torch.allclose(twice[key], value), key
+
+
 def test_overfit_a_tiny_set() -> None:
     data = tiny(4)
     cfg = TrainConfig(**{**SMALL.__dict__, "pn_epochs": 120, "an_epochs": 150, "pn_lr": 1e-2,
