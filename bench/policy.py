@@ -1,7 +1,8 @@
 """PN + AN on this CPU, batch 1, 2 threads.
 
 - The shipped policy's whole decision from a 256×256 camera image (a simulated render):
-  perception (segmentation, candidates), crop, PN, AN, snapping. Target: median ≤ 30 ms.
+  perception (segmentation, candidates), crop, the networks its decision needs (the PN alone
+  for `decision=pn`), the choice of points. Target: median ≤ 30 ms. Its parts beside it.
 - Beside it, in the same run, the paper-size networks on the whole 256² image (attention and
   the authors' gating fusion), and the networks alone at each input size with their training
   throughput (samples/s, PN and AN), the cost side of the README's table.
@@ -92,7 +93,8 @@ def _shipped(image: np.ndarray, reps: int) -> dict[str, Any]:
             "crop_side": cfg.crop_side, "decision": policy.decision,
             "whole": _times_ms(lambda: policy.act(perceive(image, full_area_px=16384), rng), reps),
             "perception": _times_ms(lambda: perceive(image, full_area_px=16384), reps),
-            "networks": _times_ms(lambda: policy.predict(seen), reps)}
+            "pn_and_an": _times_ms(lambda: policy.predict(seen), reps),
+            "pn_only": _times_ms(lambda: policy.predict(seen, action=False), reps)}
 
 
 def run(quick: bool = False) -> dict[str, Any]:

@@ -41,7 +41,7 @@ TTA_FLIPS = (torch.tensor([False, True, False, True]), torch.tensor([False, Fals
 
 @dataclass(frozen=True)
 class Prediction:
-    action_px: np.ndarray  # the AN's raw [x_l, y_l, x_r, y_r] in source pixels
+    action_px: np.ndarray | None  # the AN's raw [x_l, y_l, x_r, y_r] in source pixels
     pn_map: np.ndarray  # I_grasp* at the network's size
     crop: Crop
 
@@ -78,7 +78,8 @@ class LearnedPolicy(Policy):
         self._last: tuple[np.ndarray, float] | None = None
 
     @torch.inference_mode()
-    def predict(self, seen: Perception) -> Prediction:
+    def predict(self, seen: Perception, *, action: bool = True) -> Prediction:
+        """PN's map and, unless ``action`` is False (the PN-map decision needs none), AN's a."""
         seg = seen.segmentation
         crop = crop_for(seg.mask, self.cfg.image_size, self.cfg.crop_side)
         grey, mask, cands = preprocess(seg.seg, seg.mask, seen.candidates.all, crop)
@@ -89,13 +90,14 @@ class LearnedPolicy(Policy):
             h, v = TTA_FLIPS
             x, c, m = (flip_images(z.expand(4, -1, -1, -1), h, v) for z in (x, c, m))
         grasp = self.pn(x, c)
-        a = self.an(x, grasp, m)
+        a_px = None
+        if action:
+            a = self.an(x, grasp, m)
+            a = flip_points(a, h, v).mean(0, keepdim=True) if self.tta else a
+            a_px = crop.from_unit(a[0].cpu().numpy().astype(float).reshape(2, 2)).ravel()
         if self.tta:
             grasp = flip_images(grasp, h, v).mean(0, keepdim=True)
-            a = flip_points(a, h, v).mean(0, keepdim=True)
-        a_np = a[0].cpu().numpy().astype(float)
-        return Prediction(action_px=crop.from_unit(a_np.reshape(2, 2)).ravel(),
-                          pn_map=grasp[0, 0].cpu().numpy(), crop=crop)
+        return Prediction(action_px=a_px, pn_map=grasp[0, 0].cpu().numpy(), crop=crop)
 
     def _pn_scores(self, pred: Prediction, points: np.ndarray) -> np.ndarray:
         """I_grasp* at each candidate (the 3×3 maximum around its network pixel)."""
@@ -125,6 +127,7 @@ class LearnedPolicy(Policy):
             mid = float(pred.crop.to_net(np.array([c.center_x, 0.0]))[0])
             return np.concatenate([self._pn_point(pred, c.left, mid, True),
                                    self._pn_point(pred, c.right, mid, False)]).astype(float)
+        assert pred.action_px is not None
         a = pred.action_px.copy()
         mask = seen.segmentation.mask
         for side, points in ((slice(0, 2), c.left), (slice(2, 4), c.right)):
@@ -149,7 +152,7 @@ class LearnedPolicy(Policy):
         return None
 
     def act(self, seen: Perception, rng: np.random.Generator) -> Action:
-        pred = self.predict(seen)
+        pred = self.predict(seen, action=self.decision == "an")
         self.last_map = pred.crop.to_source_map(pred.pn_map, seen.segmentation.mask.shape)
         a = self._decide(seen, pred)
         if self.avoid_repeats:

@@ -1,4 +1,4 @@
-"""`flatcell bench annotate --json --quick` runs against a real server and prints one JSON object."""
+"""`flatcell bench NAME --json --quick` runs the real parts and prints one JSON object."""
 
 from __future__ import annotations
 
@@ -34,3 +34,30 @@ def test_viewer_bench_counts_frames_for_one_and_five_clients() -> None:
     assert "cloth_frames_per_s" not in figures["clients"]["0"]
     assert figures["overhead_pct_max"] == max(r["overhead_pct"]
                                               for r in figures["clients"].values())
+
+
+def bench_json(name: str) -> dict:
+    proc = subprocess.run([sys.executable, "-m", "flatcell.cli", "bench", name, "--json",
+                           "--quick"], capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "MUJOCO_GL": "egl"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout)
+
+
+def test_policy_bench_times_the_shipped_decision_beside_the_paper_network() -> None:
+    figures = bench_json("policy")
+    shipped = figures["shipped"]
+    assert figures["shipped_decision_median_ms"] == shipped["whole"]["median_ms"] > 0
+    assert shipped["policy"] == "learned/il@1" and shipped["crop_side"] == 160
+    assert shipped["perception"]["median_ms"] < shipped["whole"]["p90_ms"]
+    assert figures["paper_256"]["attention"]["median_ms"] > 0
+    assert figures["networks_by_size"]["64"]["pn_samples_per_s"] > 0
+
+
+def test_imitation_bench_breaks_the_gap_down_per_decision() -> None:
+    figures = bench_json("imitation")
+    assert figures["trials"] == 4 and 0 <= figures["label_executed"]["one_op_success"] <= 1
+    variants = figures["checkpoints"]["learned/il@1"]
+    assert {"an_raw", "an_snapped", "pn_alone"} <= set(variants)
+    for row in variants.values():
+        assert 0 <= row["one_op_success"] <= 1 and row["point_error_px_median"] >= 0
