@@ -81,7 +81,7 @@ def to_arrays(samples: list[Sample], size: int, grasp_radius_px: int,
         pts.append([*crop.to_unit(np.asarray(s.left, dtype=float)),
                     *crop.to_unit(np.asarray(s.right, dtype=float))])
         ids.append(s.annotation.image_id)
-    stack = lambda xs: np.stack(xs)[:, None].astype(np.float32)
+    stack = lambda xs: np.stack(xs)[:, None].astype(np.float32)  # noqa: E731
     return Arrays(stack(segs), stack(cands), stack(grasps), stack(masks),
                   np.array(pts, dtype=np.float32), np.array(ids))
 

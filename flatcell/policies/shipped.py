@@ -18,7 +18,7 @@ from sqlalchemy.orm import Session
 
 from flatcell.db.models import PolicyVersion, TrainingMetric
 from flatcell.errors import InvalidInput
-from flatcell.jobs.service import register_policy_version
+from flatcell.jobs.service import learned_policy, register_policy_version
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
 
@@ -58,11 +58,9 @@ def register_shipped(session: Session, data_dir: Path) -> list[str]:
 
 
 def pack(session: Session, data_dir: Path, policy: str, out: Path, *,
-         options: dict[str, Any], extra: dict[str, Any] | None = None) -> int:
+         options: dict[str, Any]) -> int:
     """Write learned/NAME@V as a shippable file: half-precision weights, its settings, decision
     options, summary and curves in one blob. Returns the file's size in bytes."""
-    from flatcell.jobs.service import learned_policy
-
     row = learned_policy(session, policy)
     if row is None:
         raise InvalidInput(f"unknown policy {policy!r}")
@@ -75,5 +73,5 @@ def pack(session: Session, data_dir: Path, policy: str, out: Path, *,
         curves.setdefault(m.network, {}).setdefault(m.name, []).append(m.value)
     out.parent.mkdir(parents=True, exist_ok=True)
     torch.save({**half, "config": blob["config"], "policy": options, "curves": curves,
-                "summary": {**(row.summary or {}), **(extra or {}), "trained_as": policy}}, out)
+                "summary": {**(row.summary or {}), "trained_as": policy}}, out)
     return out.stat().st_size
