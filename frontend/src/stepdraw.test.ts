@@ -1,5 +1,6 @@
 import { describe, expect, it } from "vitest";
-import { stepMarks } from "./stepdraw";
+import { ApiError } from "./api";
+import { stepMarks, transient } from "./stepdraw";
 
 describe("stepMarks", () => {
   it("puts the points at action_px on a 256-px canvas", () => {
@@ -16,5 +17,19 @@ describe("stepMarks", () => {
     expect(stepMarks([1, 2, 3, null])).toBeNull();
     expect(stepMarks([1, 2, NaN, 4])).toBeNull();
     expect(stepMarks(null)).toBeNull();
+  });
+});
+
+describe("transient", () => {
+  it("tries again after a network error, a busy server or a decode failure", () => {
+    expect(transient(new TypeError("Failed to fetch"))).toBe(true);
+    expect(transient(new ApiError(500, "boom"))).toBe(true);
+    expect(transient(new ApiError(429, "slow down"))).toBe(true);
+    expect(transient(new DOMException("The source image cannot be decoded.", "EncodingError"))).toBe(true);
+  });
+
+  it("does not try again when the answer will not change", () => {
+    expect(transient(new ApiError(404, "step 3 failed and has no after image"))).toBe(false);
+    expect(transient(new ApiError(401, "log in"))).toBe(false);
   });
 });

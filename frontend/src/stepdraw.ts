@@ -1,5 +1,5 @@
 // Drawing a step's images: the fabric at 256 px, and on the before image the two chosen points.
-import { loadImage } from "./api";
+import { ApiError, loadImage } from "./api";
 
 /** Step images and action_px are in this many pixels a side. */
 export const IMAGE_PX = 256;
@@ -46,24 +46,39 @@ export function drawMarks(ctx: CanvasRenderingContext2D, marks: { left: Point; r
   }
 }
 
+/** A failure worth another try: the network, a busy server (5xx, 429) or a decode that gave up. */
+export function transient(e: unknown): boolean {
+  return !(e instanceof ApiError) || e.status >= 500 || e.status === 429;
+}
+
 /**
  * Fetch an image with the key and draw it; the before image gets the points. Marks the canvas
- * data-loaded="1" when drawn, data-error with the reason when it could not be.
+ * data-loaded="1" when drawn, data-error with the reason when it could not be. A transient
+ * failure is tried again (after 0.5, 1 and 2 s): a busy 2-core cell must not leave a blank step.
  */
-export async function drawStepImage(canvas: HTMLCanvasElement, url: string, actionPx?: unknown): Promise<void> {
-  try {
-    const img = await loadImage(url);
-    const ctx = canvas.getContext("2d");
-    if (ctx) {
-      ctx.imageSmoothingEnabled = false;
-      ctx.drawImage(img, 0, 0, canvas.width, canvas.height);
-      const marks = actionPx === undefined ? null : stepMarks(actionPx, canvas.width);
-      if (marks) drawMarks(ctx, marks);
+export async function drawStepImage(
+  canvas: HTMLCanvasElement, url: string, actionPx?: unknown, retryMs: readonly number[] = [500, 1000, 2000],
+): Promise<void> {
+  for (let attempt = 0; ; attempt++) {
+    try {
+      const img = await loadImage(url);
+      const ctx = canvas.getContext("2d");
+      if (ctx) {
+        ctx.imageSmoothingEnabled = false;
+        ctx.drawImage(img, 0, 0, canvas.width, canvas.height);
+        const marks = actionPx === undefined ? null : stepMarks(actionPx, canvas.width);
+        if (marks) drawMarks(ctx, marks);
+      }
+      URL.revokeObjectURL(img.src);
+      delete canvas.dataset.error;
+      canvas.dataset.loaded = "1";
+      return;
+    } catch (e) {
+      const message = e instanceof Error ? e.message || e.name : String(e);
+      canvas.dataset.error = message;
+      canvas.title = message;
+      if (attempt >= retryMs.length || !transient(e)) return;
+      await new Promise((r) => setTimeout(r, retryMs[attempt]));
     }
-    URL.revokeObjectURL(img.src);
-    canvas.dataset.loaded = "1";
-  } catch (e) {
-    canvas.dataset.error = e instanceof Error ? e.message : String(e);
-    canvas.title = canvas.dataset.error;
   }
 }

@@ -73,7 +73,11 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             first_step = page.locator("section#trial div.step").first
             expect(first_step.locator('canvas.before[data-loaded="1"]')).to_be_visible(
                 timeout=LIVE_MS)
-            expect(first_step.locator('canvas.after[data-loaded="1"]')).to_be_visible()
+            after = first_step.locator("canvas.after")
+            try:  # a busy 2-core machine: the page tries a failed image again, within seconds
+                expect(after).to_have_attribute("data-loaded", "1", timeout=20_000)
+            except AssertionError:
+                raise AssertionError(f"after image not drawn: {after.get_attribute('data-error')!r}")
             expect(row.locator("td.progress")).to_have_text(re.compile(rf"^[1-{TRIALS - 1}]/{TRIALS}$"),
                                                             timeout=LIVE_MS)
             expect(row.locator("td.status")).to_have_text("succeeded", timeout=LIVE_MS)
