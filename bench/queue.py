@@ -84,7 +84,7 @@ def _flatten(root: Path, workers: int, jobs: int, trials_per_job: int) -> dict[s
     env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir), "MUJOCO_GL": "egl"}
     env.pop("FLATCELL_DATABASE_URL", None)
     t0 = time.perf_counter()
-    procs = [subprocess.Popen([sys.executable, "-m", "flatcell.cli", "worker", "--once"],
+    procs = [subprocess.Popen([sys.executable, "-m", "cli", "worker", "--once"],
                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
              for _ in range(workers)]
     for p in procs:

@@ -48,7 +48,7 @@ def main() -> None:
     data = Path(tempfile.mkdtemp(prefix="flatcell-shots-"))
     env = {**os.environ, "FLATCELL_DATA_DIR": str(data), "FLATCELL_API_PORT": str(PORT),
            "FLATCELL_VISER_PORT": "8750", "MUJOCO_GL": "egl"}
-    cli = [sys.executable, "-m", "flatcell.cli"]
+    cli = [sys.executable, "-m", "cli"]
     subprocess.run([*cli, "db", "upgrade"], env=env, check=True, capture_output=True)
     key = subprocess.run([*cli, "keys", "create", "sam", "supervisor"], env=env, check=True,
                          capture_output=True, text=True).stdout.strip()

@@ -19,7 +19,7 @@ from flatcell.synth import synth_fabric
 def run(settings: Settings, *args: str, ok: bool = True) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir)}
     env.pop("FLATCELL_DATABASE_URL", None)
-    proc = subprocess.run([sys.executable, "-m", "flatcell.cli", *args], env=env,
+    proc = subprocess.run([sys.executable, "-m", "cli", *args], env=env,
                           capture_output=True, text=True, timeout=120)
     if ok:
         assert proc.returncode == 0, proc.stderr

@@ -9,7 +9,7 @@ import sys
 
 
 def test_annotate_bench_prints_figures_and_loses_nothing() -> None:
-    proc = subprocess.run([sys.executable, "-m", "flatcell.cli", "bench", "annotate", "--json",
+    proc = subprocess.run([sys.executable, "-m", "cli", "bench", "annotate", "--json",
                            "--quick"], capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr[-3000:]
     figures = json.loads(proc.stdout)
@@ -21,7 +21,7 @@ def test_annotate_bench_prints_figures_and_loses_nothing() -> None:
 
 
 def test_viewer_bench_counts_frames_for_one_and_five_clients() -> None:
-    proc = subprocess.run([sys.executable, "-m", "flatcell.cli", "bench", "viewer", "--json",
+    proc = subprocess.run([sys.executable, "-m", "cli", "bench", "viewer", "--json",
                            "--quick"], capture_output=True, text=True, timeout=240,
                           env={**os.environ, "MUJOCO_GL": "egl"})
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -37,7 +37,7 @@ def test_viewer_bench_counts_frames_for_one_and_five_clients() -> None:
 
 
 def bench_json(name: str) -> dict:
-    proc = subprocess.run([sys.executable, "-m", "flatcell.cli", "bench", name, "--json",
+    proc = subprocess.run([sys.executable, "-m", "cli", "bench", name, "--json",
                            "--quick"], capture_output=True, text=True, timeout=300,
                           env={**os.environ, "MUJOCO_GL": "egl"})
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -15,7 +15,7 @@ ENV = {**os.environ, "MUJOCO_GL": "egl"}
 
 
 def flatcell(*args: str, timeout: int = 300) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "flatcell.cli", *args], env=ENV,
+    return subprocess.run([sys.executable, "-m", "cli", *args], env=ENV,
                           capture_output=True, text=True, timeout=timeout)
 
 

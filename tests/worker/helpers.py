@@ -16,7 +16,7 @@ def start_worker(settings: Settings, *, lease_s: float = 2.0, once: bool = False
                  log: Path | None = None) -> subprocess.Popen[bytes]:
     env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir), "MUJOCO_GL": "egl"}
     env.pop("FLATCELL_DATABASE_URL", None)
-    args = [sys.executable, "-m", "flatcell.cli", "worker", "--lease-s", str(lease_s)]
+    args = [sys.executable, "-m", "cli", "worker", "--lease-s", str(lease_s)]
     if once:
         args.append("--once")
     if log is None:

@@ -332,7 +332,7 @@ def up(workers: Annotated[int, typer.Option(min=0, max=16)] = 1) -> None:
     """The API plus N workers in one command (what `make run` starts); Ctrl-C stops all."""
     import subprocess
 
-    procs = [subprocess.Popen([sys.executable, "-m", "flatcell.cli", "worker"])
+    procs = [subprocess.Popen([sys.executable, "-m", "cli", "worker"])
              for _ in range(workers)]
     try:
         serve(None, None)
