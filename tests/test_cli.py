@@ -75,10 +75,83 @@ def test_unknown_bench_and_format(settings: Settings, tmp_path: Path) -> None:
     assert proc.returncode == 2 and "unknown format" in proc.stderr
 
 
-@pytest.mark.parametrize("cmd", [["db", "upgrade"], ["bootstrap", "--synthetic", "3"]])
-def test_setup_commands_are_repeatable(settings: Settings, cmd: list[str]) -> None:
-    run(settings, *cmd)
-    run(settings, *cmd)
+def sqlite_dump(settings: Settings) -> list[str]:
+    """Every statement that would rebuild the database: its schema and every row."""
+    import sqlite3
+
+    con = sqlite3.connect(settings.data_dir / "flatcell.db")
+    try:
+        return list(con.iterdump())
+    finally:
+        con.close()
+
+
+def data_files(settings: Settings) -> dict[str, str]:
+    """Every file under the data directory but the database, by path, with its SHA-256."""
+    import hashlib
+
+    return {str(p.relative_to(settings.data_dir)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(settings.data_dir.rglob("*"))
+            if p.is_file() and not p.name.startswith("flatcell.db")}
+
+
+def test_db_upgrade_creates_the_database_and_a_second_run_changes_nothing(tmp_path: Path) -> None:
+    from alembic.script import ScriptDirectory
+
+    from flatcell.db.migrate import alembic_config
+
+    fresh = Settings(data_dir=tmp_path / "fresh", _env_file=None)  # type: ignore[call-arg]
+    fresh.data_dir.mkdir()
+    assert "database at head" in run(fresh, "db", "upgrade").stderr
+    first = sqlite_dump(fresh)
+    head = ScriptDirectory.from_config(alembic_config(fresh.database_url)).get_current_head()
+    assert f"INSERT INTO \"alembic_version\" VALUES('{head}');" in first
+    assert any(line.startswith("CREATE TABLE jobs (") for line in first)
+    run(fresh, "db", "upgrade")
+    assert sqlite_dump(fresh) == first
+
+
+def test_bootstrap_a_second_time_changes_nothing(settings: Settings) -> None:
+    from sqlalchemy import func, select
+
+    from flatcell.auth import resolve_key
+    from flatcell.db.models import Annotator, Image, Job, PolicyVersion
+    from flatcell.db.session import Database
+    from flatcell.images import encode_png
+    from flatcell.policies.shipped import SHIPPED
+    from flatcell.synth import synth_fabric
+
+    first_run = run(settings, "bootstrap", "--synthetic", "3")
+    for item in SHIPPED:
+        assert f"registered the shipped policy {item.policy_name}" in first_run.stderr
+    keyfile = settings.data_dir / "starter-keys.txt"
+    starter = keyfile.read_text()
+    db_after, files_after = sqlite_dump(settings), data_files(settings)
+
+    second_run = run(settings, "bootstrap", "--synthetic", "3")
+    assert "registered the shipped policy" not in second_run.stderr
+    assert keyfile.read_text() == starter  # the same keys, not new ones
+    assert sqlite_dump(settings) == db_after  # not a row added, changed or removed
+    assert data_files(settings) == files_after
+
+    # What the one bootstrap made: three working keys, the seeded images, no job, the policies.
+    import hashlib
+
+    db = Database(settings)
+    with db.session() as s:
+        roles = sorted(s.scalars(select(Annotator.role)))
+        keys = [line.split()[1] for line in starter.splitlines()]
+        assert sorted(resolve_key(s, k).role.value for k in keys) == \
+            sorted(r.value for r in roles) == ["admin", "demonstrator", "supervisor"]
+        shas = sorted(s.scalars(select(Image.sha256).where(Image.source == "synthetic")))
+        assert s.scalar(select(func.count(Job.id))) == 0  # --synthetic: nothing to render
+        shipped = {(v.name, v.version) for v in s.scalars(select(PolicyVersion))}
+    db.dispose()
+    seeded = sorted(hashlib.sha256(encode_png(synth_fabric(i, size=settings.image_size,
+                                                           full_area_px=settings.full_area_px)
+                                              .image)).hexdigest() for i in range(3))
+    assert shas == seeded  # synthetic seeds 0, 1, 2: the same images on every machine
+    assert shipped == {(item.name, item.version) for item in SHIPPED if item.path.exists()}
 
 
 def test_jobs_commands(settings: Settings) -> None:

@@ -117,6 +117,15 @@ class EvaluateParams(_Params):
             raise ValueError("a policy is listed twice")
         return v
 
+    @field_validator("fabrics")
+    @classmethod
+    def _fabrics(cls, v: list[str]) -> list[str]:
+        # Each (policy, fabric) is one Table 2 row: a fabric listed twice would run its trials
+        # twice and count every seed twice in that row.
+        if len(set(v)) != len(v):
+            raise ValueError("a fabric is listed twice")
+        return v
+
 
 class TrainParams(_Params):
     """Imitation learning of PN then AN from labelled images; registers a policy version."""
