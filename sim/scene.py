@@ -35,7 +35,10 @@ class SceneConfig:
     selfcollide: str = "auto"
 
 
-def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig()) -> str:
+def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig(), *, assets: str = "",
+               props: str = "") -> str:
+    """The cell's MJCF. `assets` and `props` (extra <asset> children and worldbody geoms, e.g.
+    a calibration board, sim/charuco.py) are empty by default: the cell's scene is unchanged."""
     n = config.grid
     spacing = CLOTH_SIDE_M / (n - 1)
     size = config.image_size
@@ -67,7 +70,7 @@ def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig()) -> str:
   <visual>
     <headlight ambient="0.32 0.32 0.32" diffuse="0.22 0.22 0.22" specular="0 0 0"/>
     <global offwidth="{max(640, size)}" offheight="{max(480, size)}"/>
-  </visual>
+  </visual>{f"<asset>{assets}</asset>" if assets else ""}
   <worldbody>
     <light name="key" pos="0.9 -0.7 1.3" dir="-0.6 0.45 -0.66" directional="true"
            diffuse="0.5 0.5 0.5" specular="0.03 0.03 0.03" castshadow="false"/>
@@ -77,7 +80,7 @@ def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig()) -> str:
     <camera name="overview" pos="0 -1.45 1.25" xyaxes="1 0 0 0 0.6 0.8" fovy="50"/>
     {frame}
     {"".join(arm_mocap_bodies(side, group=GROUP_ROBOT) for side in ARMS)}
-    {pads}
+    {pads}{props}
     <flexcomp name="cloth" type="grid" dim="2" count="{n} {n} 1"
               spacing="{spacing} {spacing} {spacing}" mass="{fabric.mass_kg}" radius="0.002"
               pos="0 0 0.003" rgba="0.93 0.93 0.91 1" group="{GROUP_CLOTH}">
