@@ -18,6 +18,7 @@ from backend.api.routes import (
     admin,
     annotation,
     annotations,
+    evaluations,
     export,
     images,
     jobs,
@@ -73,8 +74,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                             status_code=422)
 
     api = APIRouter(prefix="/api")
-    for module in (system, images, annotation, annotations, export, jobs, policies, seedlists,
-                   admin, viewer):
+    for module in (system, images, annotation, annotations, export, jobs, evaluations,
+                   policies, seedlists, admin, viewer):
         api.include_router(module.router)
     app.include_router(api)
     app.include_router(viewer.proxy)

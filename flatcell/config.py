@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -59,3 +60,9 @@ class Settings(BaseSettings):
 @lru_cache
 def get_settings() -> Settings:
     return Settings()
+
+
+def default(name: str) -> Any:
+    """A setting's built-in default, not the environment's value: for signatures (perceive,
+    the oracle, the synthetic fabrics) that must agree with the settings without reading them."""
+    return Settings.model_fields[name].default

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flatcell.config import default
 from flatcell.vision.candidates import CandidateSet, grid_candidates
 from flatcell.vision.segment import Segmentation, segment
 
@@ -18,8 +19,9 @@ class Perception:
     coverage: float
 
 
-def perceive(image: np.ndarray, *, full_area_px: float, spacing_px: int = 12,
-             band_px: int = 12) -> Perception:
+def perceive(image: np.ndarray, *, full_area_px: float,
+             spacing_px: int = default("candidate_spacing_px"),
+             band_px: int = default("center_band_px")) -> Perception:
     """The same pipeline for camera images and renders: segment, coverage, candidates."""
     seg = segment(image)
     cands = grid_candidates(seg.mask, seg.centroid[0], spacing_px=spacing_px, band_px=band_px)

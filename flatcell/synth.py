@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from flatcell.config import default
+
 
 @dataclass(frozen=True)
 class SynthFabric:
@@ -20,7 +22,8 @@ class SynthFabric:
     area_px: float  # polygon area
 
 
-def synth_fabric(seed: int, *, size: int = 256, full_area_px: int = 16384) -> SynthFabric:
+def synth_fabric(seed: int, *, size: int = default("image_size"),
+                 full_area_px: int = default("full_area_px")) -> SynthFabric:
     rng = np.random.default_rng(seed)
     side = float(np.sqrt(full_area_px))
     half = side / 2.0

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flatcell.cell import SUCCESS_COVERAGE, Action, Observation
+from flatcell.config import default
 from flatcell.perception import Perception, perceive
 from flatcell.policies import Policy
 from flatcell.vision.candidates import CandidateSet
@@ -36,8 +37,9 @@ class Oracle:
     name = "oracle"
     version = "1"
 
-    def __init__(self, cell: SimCell, *, top_k: int = 4, spacing_px: int = 12,
-                 band_px: int = 12) -> None:
+    def __init__(self, cell: SimCell, *, top_k: int = 4,
+                 spacing_px: int = default("candidate_spacing_px"),
+                 band_px: int = default("center_band_px")) -> None:
         self.cell = cell
         self.top_k = top_k
         self.spacing_px = spacing_px

@@ -98,8 +98,3 @@ def load_frames(path: Path) -> list[Frame]:
                       q={s: z[f"q_{s}"][i] for s in ARMS}, pads=z["pads"][i],
                       force_n=float(z["force"][i]), phase=str(z["phase"][i]))
                 for i in range(len(z["t"]))]
-
-
-def load_meta(path: Path, key: str) -> np.ndarray | None:
-    with np.load(path) as z:
-        return z[key] if key in z.files else None

@@ -29,6 +29,7 @@ import pinocchio as pin
 import viser
 
 from flatcell.calibration import Calibration
+from flatcell.colours import LEFT_CANDIDATE_RGB, LEFT_RGB, RIGHT_CANDIDATE_RGB, RIGHT_RGB
 from sim.arms import ARMS, JOINTS
 from sim.fabrics import fabric as get_fabric
 from sim.kinematics import DualArmKinematics
@@ -40,8 +41,6 @@ log = logging.getLogger("flatcell.viewer")
 TARGET_FORCE_N = 2.5
 AIR_MOVE_S = 0.3  # how long a replay takes over a move that took no simulated time
 CLOTH_RGB = (236, 236, 230)
-LEFT_RGB, RIGHT_RGB = (0, 200, 0), (220, 0, 0)
-LEFT_CANDIDATE_RGB, RIGHT_CANDIDATE_RGB = (120, 230, 120), (240, 130, 130)
 MAP_FLOOR = 0.5  # of the min-max normalised PN map: below it, transparent
 MAP_TOP = 0.15  # and so is all but this share of its brightest pixels
 OVERLAY_Z = 0.0015  # just above the table, under the cloth
@@ -118,7 +117,6 @@ class CellViewer:
         self._replay_label = ""
         self.paused = False
         self.frames_drawn = 0
-        self.replays_played = 0
         model = mujoco.MjModel.from_xml_string(build_mjcf(get_fabric(fabric)))
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
@@ -165,7 +163,6 @@ class CellViewer:
         verts = data.flexvert_xpos[vadr:vadr + nvert].astype(np.float32)
         self.cloth = scene.add_mesh_simple("/cell/cloth", verts, faces, color=CLOTH_RGB,
                                            side="double")
-        self.cloth_vertex_count = nvert
         # The top camera: OpenCV-style frustum (looks along +z) turned to look down.
         self.frustum = scene.add_camera_frustum(
             "/cell/camera", fov=float(np.radians(CAMERA_FOVY_DEG)), aspect=1.0, scale=0.08,
@@ -320,9 +317,6 @@ class CellViewer:
             format="png", position=(float(centre[0]), float(centre[1]), OVERLAY_Z),
             wxyz=_wxyz(rot))
 
-    def clear_decision(self) -> None:
-        self.show_points(None)
-
     # ---- replay ------------------------------------------------------------------------
     def play(self, clips: list[ReplayClip]) -> None:
         """Play stored steps in place of the live view; live resumes when they end."""
@@ -405,7 +399,6 @@ class CellViewer:
         if player is not None:
             got = player.advance(dt)
             if got is None:
-                self.replays_played += 1
                 self.stop_replay()
                 return
             clip, frame = got

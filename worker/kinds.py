@@ -8,6 +8,7 @@ from sqlalchemy import select
 from flatcell.annotation.service import record_oracle_label
 from flatcell.db.models import EvaluationRow, Job, SeedList, Trial
 from flatcell.errors import InvalidInput
+from flatcell.evaluation import trial_figures
 from flatcell.images import encode_png
 from flatcell.ingest import ingest
 from flatcell.jobs.service import set_progress
@@ -96,16 +97,11 @@ def run_evaluate(ctx: JobContext, job: Job) -> dict:
         for policy in p["policies"]:
             for fabric in p["fabrics"]:
                 group = [t for t in trials if t.policy == policy and t.fabric == fabric]
-                ops = np.array([t.operations for t in group])
-                one_op = [t for t in group if t.success and t.operations == 1]
+                figures = trial_figures((bool(t.success), t.operations) for t in group)
                 row = EvaluationRow(
                     job_id=job.id, policy=policy, policy_version=group[0].policy_version,
-                    fabric=fabric, tier=p["tier"], seed_list=p["seed_list"], trials=len(group),
-                    final_success_rate=float(np.mean([bool(t.success) for t in group])),
-                    one_op_success_rate=len(one_op) / len(group),
-                    mean_operations=float(ops.mean()), std_operations=float(ops.std()),
-                    min_operations=int(ops.min()), max_operations=int(ops.max()),
-                    max_ops=p["max_ops"])
+                    fabric=fabric, tier=p["tier"], seed_list=p["seed_list"],
+                    max_ops=p["max_ops"], **figures.as_dict())
                 existing = s.scalar(select(EvaluationRow).where(
                     EvaluationRow.job_id == job.id, EvaluationRow.policy == policy,
                     EvaluationRow.fabric == fabric))

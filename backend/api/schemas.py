@@ -231,6 +231,69 @@ class EvaluationPublic(ORM):
     created_at: UTCDatetime
 
 
+class EvaluationFigures(BaseModel):
+    """Table 2 figures of the trials of one or more stored rows, pooled over trials."""
+
+    model_config = ConfigDict(from_attributes=True)
+    trials: int
+    final_success_rate: float
+    one_op_success_rate: float
+    mean_operations: float
+    std_operations: float = Field(description="population standard deviation over the trials")
+    min_operations: int
+    max_operations: int
+    rows: int = Field(description="stored evaluation rows pooled: the latest of each fabric and "
+                                  "tier that passed the filters")
+
+
+class Table2Row(EvaluationFigures):
+    policy: str
+
+
+class ByFabricRow(BaseModel):
+    policy: str
+    cells: dict[str, EvaluationFigures] = Field(
+        description="by fabric code; a fabric the policy was not evaluated on is absent")
+
+
+class ByFabric(BaseModel):
+    """Figure 14: final success by policy and fabric type."""
+
+    fabrics: list[str] = Field(description="the fabric codes in order: I, II, III, IV, …")
+    data: list[ByFabricRow]
+    count: int
+
+
+class EvaluationFilters(BaseModel):
+    """The values the evaluation tables can be filtered by, over every stored row."""
+
+    policy: list[str]
+    fabric: list[str]
+    tier: list[str]
+    stored_rows: int
+
+
+class RGB(BaseModel):
+    r: int = Field(ge=0, le=255)
+    g: int = Field(ge=0, le=255)
+    b: int = Field(ge=0, le=255)
+
+
+class Colours(BaseModel):
+    left: RGB = Field(description="the left arm's points")
+    right: RGB = Field(description="the right arm's points")
+    pair_line: RGB = Field(description="the line between the two chosen points")
+
+
+class UiConfig(BaseModel):
+    """What a page needs to draw images and points as the server makes them."""
+
+    image_size: int = Field(description="working images, step images and action_px: pixels a side")
+    candidate_spacing_px: int
+    center_band_px: int
+    colours: Colours
+
+
 class WorkerPublic(ORM):
     id: str
     host: str

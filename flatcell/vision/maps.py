@@ -7,6 +7,8 @@ from collections.abc import Iterable
 import cv2
 import numpy as np
 
+from flatcell.colours import LEFT_RGB, RIGHT_RGB
+
 
 def candidate_map(shape: tuple[int, int], points: np.ndarray) -> np.ndarray:
     """uint8 {0,1}: one pixel per candidate. The PN max-pools this map, so one pixel suffices."""
@@ -24,10 +26,6 @@ def grasp_map(
     for x, y in points:
         cv2.circle(out, (int(round(x)), int(round(y))), radius_px, 1, thickness=-1)
     return out
-
-
-LEFT_RGB = (0, 200, 0)  # the paper's colours: left green, right red
-RIGHT_RGB = (220, 0, 0)
 
 
 def draw_points(

@@ -3,9 +3,10 @@ import { ApiError, loadImage, postJson } from "./api";
 import { headerHtml } from "./html";
 import { actionFor, type Mode, SKIP_REASONS } from "./keys";
 import * as sel from "./selection";
-import type { Candidate, Me, NextResponse, Progress, Task } from "./types";
+import { css } from "./stepdraw";
+import type { Candidate, Me, NextResponse, Progress, Task, UiConfig } from "./types";
 
-const SCALE = 3; // 256 px images drawn at 768 px
+const ZOOM = 3; // images drawn at three times their size (a 256-px image at 768 px)
 
 interface Loaded {
   task: Task;
@@ -13,11 +14,13 @@ interface Loaded {
 }
 
 /** Mount the page; `nav` is header links (trusted HTML). Returns a function that unmounts it. */
-export function mountAnnotate(root: HTMLElement, me: Me, logout: () => void, nav = ""): () => void {
+export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: () => void, nav = ""): () => void {
+  const side = ZOOM * cfg.image_size;
+  const { colours } = cfg;
   root.innerHTML = `
     ${headerHtml(me, "annotate", nav, `<span id="counts" class="counts"></span>`)}
     <main class="annotate">
-      <canvas id="view" width="768" height="768" tabindex="0" aria-label="fabric image"></canvas>
+      <canvas id="view" width="${side}" height="${side}" tabindex="0" aria-label="fabric image"></canvas>
       <aside>
         <p id="status" role="status">Loading…</p>
         <div id="skipbar" hidden>
@@ -92,9 +95,10 @@ export function mountAnnotate(root: HTMLElement, me: Me, logout: () => void, nav
     ctx.fillRect(0, 0, canvas.width, canvas.height);
     if (!current) return;
     const { img, task } = current;
+    const scale = canvas.width / task.image.width; // image pixels to canvas pixels
     ctx.imageSmoothingEnabled = false;
     ctx.drawImage(img, 0, 0, canvas.width, canvas.height);
-    const cx = task.image.centroid_x * SCALE;
+    const cx = task.image.centroid_x * scale;
     ctx.setLineDash([6, 6]);
     ctx.strokeStyle = "rgba(255,255,255,0.35)";
     ctx.beginPath();
@@ -104,36 +108,36 @@ export function mountAnnotate(root: HTMLElement, me: Me, logout: () => void, nav
     ctx.setLineDash([]);
     for (const c of task.image.candidates) {
       ctx.beginPath();
-      ctx.arc(c.x * SCALE, c.y * SCALE, 4, 0, 2 * Math.PI);
-      ctx.strokeStyle = c.side === "left" ? "rgba(0,170,0,0.9)" : "rgba(200,0,0,0.9)";
+      ctx.arc(c.x * scale, c.y * scale, 4, 0, 2 * Math.PI);
+      ctx.strokeStyle = css(c.side === "left" ? colours.left : colours.right, 0.9);
       ctx.lineWidth = 2;
       ctx.stroke();
     }
     const { left, right } = selection;
     if (left && right) {
-      ctx.strokeStyle = "#ffd400";
+      ctx.strokeStyle = css(colours.pair_line);
       ctx.lineWidth = 2;
       ctx.beginPath();
-      ctx.moveTo(left.x * SCALE, left.y * SCALE);
-      ctx.lineTo(right.x * SCALE, right.y * SCALE);
+      ctx.moveTo(left.x * scale, left.y * scale);
+      ctx.lineTo(right.x * scale, right.y * scale);
       ctx.stroke();
     }
     for (const [c, colour] of [
-      [left, "#00c800"],
-      [right, "#dc0000"],
+      [left, colours.left],
+      [right, colours.right],
     ] as const) {
       if (!c) continue;
       ctx.beginPath();
-      ctx.arc(c.x * SCALE, c.y * SCALE, 10, 0, 2 * Math.PI);
-      ctx.fillStyle = colour;
+      ctx.arc(c.x * scale, c.y * scale, 10, 0, 2 * Math.PI);
+      ctx.fillStyle = css(colour);
       ctx.fill();
       ctx.strokeStyle = "#fff";
       ctx.stroke();
     }
     if (cursor) {
       ctx.beginPath();
-      ctx.arc(cursor.x * SCALE, cursor.y * SCALE, 13, 0, 2 * Math.PI);
-      ctx.strokeStyle = "#ffd400";
+      ctx.arc(cursor.x * scale, cursor.y * scale, 13, 0, 2 * Math.PI);
+      ctx.strokeStyle = css(colours.pair_line);
       ctx.lineWidth = 3;
       ctx.stroke();
     }

@@ -8,7 +8,7 @@ import { errorMessage, headerHtml, when } from "./html";
 import { ANNOTATE } from "./routes";
 import { JobStore, jobSummary, pickJob, progressText, type Selection } from "./jobs";
 import { TrialView } from "./trialview";
-import type { JobPublic, ListOf, Me } from "./types";
+import type { JobPublic, ListOf, Me, UiConfig } from "./types";
 import { Viewer } from "./viewer";
 
 const MAX_ROWS = 200;
@@ -39,7 +39,7 @@ export function fillRow(tr: HTMLTableRowElement, job: JobPublic): void {
   cell("created").title = job.created_at;
 }
 
-export function mountDashboard(root: HTMLElement, me: Me, logout: () => void): () => void {
+export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout: () => void): () => void {
   root.innerHTML = `
     ${headerHtml(me, "dashboard", `<a id="nav-annotate" href="${ANNOTATE}">Annotate</a>`)}
     <main class="dashboard">
@@ -72,7 +72,7 @@ export function mountDashboard(root: HTMLElement, me: Me, logout: () => void): (
   const jobsStatus = q("#jobs-status");
   const autoButton = q<HTMLButtonElement>("#auto-select");
   const viewer = new Viewer(q("#viewer3d"));
-  const trialView = new TrialView(q("#trial"), (trialId, stepIndex) => void viewer.replay(trialId, stepIndex));
+  const trialView = new TrialView(q("#trial"), cfg, (trialId, stepIndex) => void viewer.replay(trialId, stepIndex));
   const evaluations = new Evaluations(q("#evaluations"));
   const curves = new Curves(q("#curves"));
   const store = new JobStore();

@@ -1,102 +1,127 @@
-import { describe, expect, it } from "vitest";
-import { byFabric, distinct, latestRows, pool, sortFabrics, table2 } from "./evaltables";
-import type { EvaluationPublic } from "./types";
+import { afterEach, describe, expect, it, vi } from "vitest";
+import { byFabricBody, byFabricHead, operations, options, query, table2Body } from "./evaltables";
+import { Evaluations } from "./evaluations";
+import type { ByFabric, EvaluationFigures, Table2Row } from "./types";
 
-function row(over: Partial<EvaluationPublic>): EvaluationPublic {
+function figures(over: Partial<EvaluationFigures> = {}): EvaluationFigures {
   return {
-    job_id: 1, policy: "random", policy_version: "1", fabric: "I", tier: "buckles", seed_list: "table2",
-    trials: 10, final_success_rate: 0.5, one_op_success_rate: 0.1, mean_operations: 5, std_operations: 1,
-    min_operations: 3, max_operations: 7, max_ops: 10, created_at: "2025-01-01T00:00:00+00:00", ...over,
+    trials: 11, final_success_rate: 6 / 11, one_op_success_rate: 1 / 11, mean_operations: 47 / 11,
+    std_operations: Math.sqrt(618) / 11, min_operations: 1, max_operations: 8, rows: 3, ...over,
   };
 }
 
 const ALL = { policy: "all", fabric: "all", tier: "all" };
 
-/** population mean and std of a list, to check the pooling against raw samples */
-function stats(xs: number[]): [number, number] {
-  const m = xs.reduce((s, x) => s + x, 0) / xs.length;
-  return [m, Math.sqrt(xs.reduce((s, x) => s + (x - m) ** 2, 0) / xs.length)];
-}
-
-describe("latestRows", () => {
-  it("keeps the newest row of each policy, fabric and tier", () => {
-    const old = row({ job_id: 1, final_success_rate: 0.2 });
-    const recent = row({ job_id: 2, final_success_rate: 0.9, created_at: "2025-02-01T00:00:00+00:00" });
-    const other = row({ job_id: 1, tier: "corner" });
-    const out = latestRows([recent, old, other]);
-    expect(out).toHaveLength(2);
-    expect(out.find((r) => r.tier === "buckles")?.final_success_rate).toBe(0.9);
-  });
-
-  it("breaks a tie in time by the later job", () => {
-    expect(latestRows([row({ job_id: 7, trials: 3 }), row({ job_id: 4 })])[0].trials).toBe(3);
+describe("query", () => {
+  it("sends only the filters that are set", () => {
+    expect(query(ALL)).toBe("");
+    expect(query({ ...ALL, fabric: "II" })).toBe("?fabric=II");
+    expect(query({ policy: "learned/a b", fabric: "I", tier: "corner" })).toBe("?policy=learned%2Fa+b&fabric=I&tier=corner");
   });
 });
 
-describe("pool", () => {
-  it("weights rates and means by trials and pools the standard deviation", () => {
-    const a = [1, 2, 3, 2]; // fabric I
-    const b = [5, 7, 6, 6, 8, 4]; // fabric II
-    const [ma, sa] = stats(a);
-    const [mb, sb] = stats(b);
-    const p = pool("x", [
-      row({ fabric: "I", trials: 4, mean_operations: ma, std_operations: sa, final_success_rate: 1, one_op_success_rate: 0.25, min_operations: 1, max_operations: 3 }),
-      row({ fabric: "II", trials: 6, mean_operations: mb, std_operations: sb, final_success_rate: 0.5, one_op_success_rate: 0, min_operations: 4, max_operations: 8 }),
-    ]);
-    const [m, s] = stats([...a, ...b]);
-    expect(p.trials).toBe(10);
-    expect(p.final_success_rate).toBeCloseTo(0.7);
-    expect(p.one_op_success_rate).toBeCloseTo(0.1);
-    expect(p.mean_operations).toBeCloseTo(m);
-    expect(p.std_operations).toBeCloseTo(s);
-    expect([p.min_operations, p.max_operations]).toEqual([1, 8]);
+describe("options", () => {
+  it("offers all first and keeps a value still offered", () => {
+    expect(options(["I", "II"], "II")).toEqual({ html: '<option value="all">all</option><option value="I">I</option><option value="II">II</option>', value: "II" });
+    expect(options(["I"], "IV").value).toBe("all");
   });
 });
 
-describe("table2", () => {
-  const rows = [
-    row({ policy: "wrinkle", fabric: "I", trials: 10, final_success_rate: 0.8 }),
-    row({ policy: "wrinkle", fabric: "II", trials: 30, final_success_rate: 0.4 }),
-    row({ policy: "random", fabric: "I", trials: 10, final_success_rate: 0.1 }),
-    row({ policy: "random", fabric: "I", tier: "corner", trials: 10, final_success_rate: 0.3 }),
-  ];
-
-  it("has one row per policy over the filtered fabrics", () => {
-    const t = table2(rows, ALL);
-    expect(t.map((r) => r.policy)).toEqual(["random", "wrinkle"]);
-    expect(t[1].trials).toBe(40);
-    expect(t[1].final_success_rate).toBeCloseTo(0.5);
-    expect(t[0].final_success_rate).toBeCloseTo(0.2);
+describe("table2Body", () => {
+  it("shows the server's figures as they are: rates as percentages, operations mean ± std (min–max)", () => {
+    const rows: Table2Row[] = [{ policy: "random", ...figures() }, { policy: "<b>", ...figures({ trials: 5, final_success_rate: 0.8 }) }];
+    const el = document.createElement("tbody");
+    el.innerHTML = table2Body(rows);
+    const tr = [...el.querySelectorAll("tr")];
+    expect(tr.map((r) => r.dataset.policy)).toEqual(["random", "<b>"]);
+    const cells = (r: Element) => [...r.querySelectorAll("td")].map((td) => td.textContent);
+    expect(cells(tr[0])).toEqual(["random", "11", "54.5%", "9.1%", "4.27 ± 2.26 (1–8)"]);
+    expect(cells(tr[1]).slice(0, 3)).toEqual(["<b>", "5", "80.0%"]);
+    expect(operations(figures({ mean_operations: 2, std_operations: 0, min_operations: 2, max_operations: 2 }))).toBe("2.00 ± 0.00 (2–2)");
   });
 
-  it("applies the filters before pooling", () => {
-    const t = table2(rows, { ...ALL, fabric: "II" });
-    expect(t.map((r) => [r.policy, r.trials])).toEqual([["wrinkle", 30]]);
-    expect(table2(rows, { ...ALL, tier: "corner" }).map((r) => r.final_success_rate)).toEqual([0.3]);
-    expect(table2(rows, { ...ALL, policy: "nobody" })).toEqual([]);
+  it("says so when there is nothing", () => {
+    expect(table2Body([])).toContain("No rows");
   });
 });
 
 describe("byFabric", () => {
-  it("makes a policy × fabric grid with gaps where a policy was not run", () => {
-    const g = byFabric(
-      [
-        row({ policy: "oracle", fabric: "IV", final_success_rate: 1 }),
-        row({ policy: "oracle", fabric: "II", final_success_rate: 0.9 }),
-        row({ policy: "random", fabric: "II", final_success_rate: 0.2 }),
-      ],
-      ALL,
-    );
-    expect(g.fabrics).toEqual(["II", "IV"]);
-    expect(g.rows.map((r) => r.policy)).toEqual(["oracle", "random"]);
-    expect(g.rows[0].cells.IV?.final_success_rate).toBe(1);
-    expect(g.rows[1].cells.IV).toBeUndefined();
+  const g: ByFabric = {
+    fabrics: ["II", "IV"],
+    data: [
+      { policy: "oracle", cells: { II: figures({ final_success_rate: 0.9 }), IV: figures({ final_success_rate: 1, trials: 4 }) } },
+      { policy: "random", cells: { II: figures({ final_success_rate: 0.2 }) } },
+    ],
+    count: 2,
+  };
+
+  it("draws the grid in the server's fabric order with gaps where a policy was not run", () => {
+    const head = document.createElement("thead");
+    head.innerHTML = byFabricHead(g);
+    expect([...head.querySelectorAll("th[data-fabric]")].map((th) => th.textContent)).toEqual(["II", "IV"]);
+    const body = document.createElement("tbody");
+    body.innerHTML = byFabricBody(g);
+    const cell = (policy: string, fab: string) => body.querySelector<HTMLElement>(`tr[data-policy="${policy}"] td[data-fabric="${fab}"]`)!;
+    expect(cell("oracle", "IV").textContent).toBe("100.0%");
+    expect(cell("oracle", "IV").title).toBe("4 trials");
+    expect(cell("oracle", "II").querySelector<HTMLElement>(".bar")!.style.width).toBe("90%");
+    expect(cell("random", "IV").textContent).toBe("–");
+    expect(cell("random", "IV").title).toBe("not evaluated");
+    expect(byFabricBody({ fabrics: [], data: [], count: 0 })).toContain("No rows");
   });
 });
 
-describe("fabric order", () => {
-  it("orders roman numerals by value, others after", () => {
-    expect(sortFabrics(["IV", "II", "X", "I", "III", "cotton", "IX"])).toEqual(["I", "II", "III", "IV", "IX", "X", "cotton"]);
-    expect(distinct([row({ fabric: "III" }), row({ fabric: "I" }), row({ fabric: "III" })], "fabric")).toEqual(["I", "III"]);
+describe("Evaluations panel", () => {
+  afterEach(() => vi.unstubAllGlobals());
+
+  it("renders what the server pooled and asks again, filtered, when a filter changes", async () => {
+    const calls: string[] = [];
+    vi.stubGlobal("fetch", async (url: string) => {
+      calls.push(url);
+      const body = url.startsWith("/api/evaluations/filters")
+        ? { policy: ["random", "wrinkle"], fabric: ["I", "II"], tier: ["buckles"], stored_rows: 4 }
+        : url.startsWith("/api/evaluations/table2")
+          ? { data: [{ policy: "wrinkle", ...figures({ trials: url.includes("fabric=II") ? 1 : 2 }) }], count: 1 }
+          : { fabrics: url.includes("fabric=II") ? ["II"] : ["I", "II"], data: [], count: 0 };
+      return new Response(JSON.stringify(body), { status: 200, headers: { "content-type": "application/json" } });
+    });
+    const section = document.createElement("section");
+    const panel = new Evaluations(section);
+    await panel.load();
+    expect(calls).toEqual(["/api/evaluations/filters", "/api/evaluations/table2", "/api/evaluations/by-fabric"]);
+    expect([...section.querySelectorAll("#filter-fabric option")].map((o) => o.textContent)).toEqual(["all", "I", "II"]);
+    expect(section.querySelector("#table2 td.trials")!.textContent).toBe("2");
+    expect(section.querySelector("#evaluations-status")!.textContent).toContain("4 stored rows");
+    expect([...section.querySelectorAll("#by-fabric th[data-fabric]")].map((th) => th.textContent)).toEqual(["I", "II"]);
+
+    calls.length = 0;
+    const sel = section.querySelector<HTMLSelectElement>("#filter-fabric")!;
+    sel.value = "II";
+    await panel.refresh();
+    expect(calls).toEqual(["/api/evaluations/table2?fabric=II", "/api/evaluations/by-fabric?fabric=II"]);
+    expect(section.querySelector("#table2 td.trials")!.textContent).toBe("1");
+    expect([...section.querySelectorAll("#by-fabric th[data-fabric]")].map((th) => th.textContent)).toEqual(["II"]);
+  });
+
+  it("drops an answer overtaken by a later change", async () => {
+    const held: (() => void)[] = [];
+    vi.stubGlobal("fetch", async (url: string) => {
+      const slow = !url.includes("tier=");
+      if (slow) await new Promise<void>((r) => held.push(r));
+      const body = url.includes("by-fabric") ? { fabrics: [], data: [], count: 0 } : { data: [{ policy: slow ? "old" : "new", ...figures() }], count: 1 };
+      return new Response(JSON.stringify(body), { status: 200, headers: { "content-type": "application/json" } });
+    });
+    const section = document.createElement("section");
+    const panel = new Evaluations(section);
+    const first = panel.refresh();
+    const tier = section.querySelector<HTMLSelectElement>("#filter-tier")!;
+    tier.innerHTML = `<option value="all">all</option><option value="corner">corner</option>`;
+    tier.value = "corner";
+    await panel.refresh();
+    expect(section.querySelector("#table2 td.policy")!.textContent).toBe("new");
+    await vi.waitFor(() => expect(held).toHaveLength(2));
+    for (const r of held) r();
+    await first;
+    expect(section.querySelector("#table2 td.policy")!.textContent).toBe("new");
   });
 });

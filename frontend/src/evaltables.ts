@@ -1,5 +1,7 @@
-// The paper's Table 2 and Figure 14 from stored evaluation rows, kept pure.
-import type { EvaluationPublic } from "./types";
+// The paper's Table 2 and Figure 14 as HTML, from what the server has already pooled
+// (GET /api/evaluations/table2, /by-fabric): nothing is computed here, only shown.
+import { esc, num, pct } from "./html";
+import type { ByFabric, EvaluationFigures, Table2Row } from "./types";
 
 export interface Filters {
   policy: string; // "all" or a value
@@ -8,127 +10,56 @@ export interface Filters {
 }
 
 export const ALL = "all";
+export const FIELDS = ["policy", "fabric", "tier"] as const;
 
-/** A policy over every row that passed the filters, pooled by trials. */
-export interface PolicyRow {
-  policy: string;
-  trials: number;
-  final_success_rate: number;
-  one_op_success_rate: number;
-  mean_operations: number;
-  std_operations: number; // of the pooled trials (population, as the server's np.std)
-  min_operations: number;
-  max_operations: number;
+/** The query string of the filters: "all" is no filter. */
+export function query(f: Filters): string {
+  const q = new URLSearchParams();
+  for (const k of FIELDS) if (f[k] !== ALL) q.set(k, f[k]);
+  const s = q.toString();
+  return s ? `?${s}` : "";
 }
 
-function newer(a: EvaluationPublic, b: EvaluationPublic): boolean {
-  const ta = Date.parse(a.created_at);
-  const tb = Date.parse(b.created_at);
-  if (ta !== tb) return ta > tb;
-  return a.job_id > b.job_id;
-}
-
-/** The newest row of each (policy, fabric, tier): a later evaluation replaces an earlier one. */
-export function latestRows(rows: EvaluationPublic[]): EvaluationPublic[] {
-  const out = new Map<string, EvaluationPublic>();
-  for (const r of rows) {
-    const k = JSON.stringify([r.policy, r.fabric, r.tier]);
-    const old = out.get(k);
-    if (!old || newer(r, old)) out.set(k, r);
-  }
-  return [...out.values()];
-}
-
-export function applyFilters(rows: EvaluationPublic[], f: Filters): EvaluationPublic[] {
-  return rows.filter(
-    (r) =>
-      (f.policy === ALL || r.policy === f.policy) &&
-      (f.fabric === ALL || r.fabric === f.fabric) &&
-      (f.tier === ALL || r.tier === f.tier),
-  );
-}
-
-/** Pool rows (one policy, several fabrics or tiers) into one, weighting by trials. */
-export function pool(policy: string, rows: EvaluationPublic[]): PolicyRow {
-  const n = rows.reduce((s, r) => s + r.trials, 0);
-  const w = (f: (r: EvaluationPublic) => number) => (n ? rows.reduce((s, r) => s + f(r) * r.trials, 0) / n : 0);
-  const mean = w((r) => r.mean_operations);
-  // E[x²] of each group is std² + mean²; the pooled variance is E[x²] − mean².
-  const meanSq = w((r) => r.std_operations ** 2 + r.mean_operations ** 2);
+/** A filter's options, "all" first; the value kept if it is still offered, else "all". */
+export function options(values: string[], keep: string): { html: string; value: string } {
   return {
-    policy,
-    trials: n,
-    final_success_rate: w((r) => r.final_success_rate),
-    one_op_success_rate: w((r) => r.one_op_success_rate),
-    mean_operations: mean,
-    std_operations: Math.sqrt(Math.max(0, meanSq - mean ** 2)),
-    min_operations: rows.length ? Math.min(...rows.map((r) => r.min_operations)) : 0,
-    max_operations: rows.length ? Math.max(...rows.map((r) => r.max_operations)) : 0,
+    html: [ALL, ...values].map((v) => `<option value="${esc(v)}">${esc(v)}</option>`).join(""),
+    value: values.includes(keep) ? keep : ALL,
   };
 }
 
-function byPolicy(rows: EvaluationPublic[]): Map<string, EvaluationPublic[]> {
-  const out = new Map<string, EvaluationPublic[]>();
-  for (const r of rows) out.set(r.policy, [...(out.get(r.policy) ?? []), r]);
-  return out;
+/** Operations as the paper writes them: mean ± std (min–max). */
+export function operations(r: EvaluationFigures): string {
+  return `${num(r.mean_operations, 2)} ± ${num(r.std_operations, 2)} (${esc(r.min_operations)}–${esc(r.max_operations)})`;
 }
 
-/** Table 2: one row per policy, sorted by name. */
-export function table2(rows: EvaluationPublic[], f: Filters): PolicyRow[] {
-  const groups = byPolicy(applyFilters(latestRows(rows), f));
-  return [...groups.keys()].sort().map((p) => pool(p, groups.get(p)!));
+export function table2Body(rows: Table2Row[]): string {
+  if (!rows.length) return `<tr class="empty"><td colspan="5">No rows</td></tr>`;
+  return rows
+    .map(
+      (r) => `<tr data-policy="${esc(r.policy)}">
+        <td class="policy">${esc(r.policy)}</td><td class="trials">${esc(r.trials)}</td>
+        <td class="final">${pct(r.final_success_rate)}</td><td class="one-op">${pct(r.one_op_success_rate)}</td>
+        <td class="ops">${operations(r)}</td></tr>`,
+    )
+    .join("");
 }
 
-const ROMAN: Record<string, number> = { I: 1, V: 5, X: 10, L: 50, C: 100 };
-
-function romanValue(s: string): number | null {
-  if (!/^[IVXLC]+$/.test(s)) return null;
-  let total = 0;
-  for (let i = 0; i < s.length; i++) {
-    const v = ROMAN[s[i]];
-    total += i + 1 < s.length && ROMAN[s[i + 1]] > v ? -v : v;
-  }
-  return total;
+export function byFabricHead(g: ByFabric): string {
+  return `<tr><th>Policy</th>${g.fabrics.map((fab) => `<th data-fabric="${esc(fab)}">${esc(fab)}</th>`).join("")}</tr>`;
 }
 
-/** Fabric codes in order: I, II, III, IV, …, then anything else alphabetically. */
-export function sortFabrics(fabrics: Iterable<string>): string[] {
-  return [...new Set(fabrics)].sort((a, b) => {
-    const ra = romanValue(a);
-    const rb = romanValue(b);
-    if (ra !== null && rb !== null) return ra - rb;
-    if (ra !== null) return -1;
-    if (rb !== null) return 1;
-    return a.localeCompare(b);
-  });
-}
-
-export interface ByFabric {
-  fabrics: string[];
-  rows: { policy: string; cells: Record<string, PolicyRow | undefined> }[];
-}
-
-/** Figure 14: final success per policy and fabric type (tiers pooled). */
-export function byFabric(rows: EvaluationPublic[], f: Filters): ByFabric {
-  const kept = applyFilters(latestRows(rows), f);
-  const fabrics = sortFabrics(kept.map((r) => r.fabric));
-  const groups = byPolicy(kept);
-  return {
-    fabrics,
-    rows: [...groups.keys()].sort().map((policy) => {
-      const mine = groups.get(policy)!;
-      const cells: Record<string, PolicyRow | undefined> = {};
-      for (const fab of fabrics) {
-        const here = mine.filter((r) => r.fabric === fab);
-        cells[fab] = here.length ? pool(policy, here) : undefined;
-      }
-      return { policy, cells };
-    }),
-  };
-}
-
-/** The distinct values of a field, for a filter's options. */
-export function distinct(rows: EvaluationPublic[], field: "policy" | "fabric" | "tier"): string[] {
-  const values = rows.map((r) => r[field]);
-  return field === "fabric" ? sortFabrics(values) : [...new Set(values)].sort();
+export function byFabricBody(g: ByFabric): string {
+  if (!g.data.length) return `<tr class="empty"><td>No rows</td></tr>`;
+  return g.data
+    .map(
+      (r) => `<tr data-policy="${esc(r.policy)}"><td class="policy">${esc(r.policy)}</td>${g.fabrics
+        .map((fab) => {
+          const c: EvaluationFigures | undefined = r.cells[fab];
+          const bar = c ? `<span class="bar" style="width:${(c.final_success_rate * 100).toFixed(1)}%"></span>` : "";
+          return `<td data-fabric="${esc(fab)}" title="${c ? `${c.trials} trials` : "not evaluated"}">${bar}<span class="val">${c ? pct(c.final_success_rate) : "–"}</span></td>`;
+        })
+        .join("")}</tr>`,
+    )
+    .join("");
 }

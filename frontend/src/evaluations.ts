@@ -1,14 +1,13 @@
-// The evaluations panel: filters, Table 2 (one row per policy) and Figure 14 (policy × fabric).
+// The evaluations panel: filters, Table 2 (one row per policy) and Figure 14 (policy × fabric),
+// as the server pools them; a filter change asks the server again.
 import { getJson } from "./api";
-import { ALL, byFabric, distinct, type Filters, table2 } from "./evaltables";
-import { errorMessage, esc, num, pct } from "./html";
-import type { EvaluationPublic, ListOf } from "./types";
-
-const FIELDS = ["policy", "fabric", "tier"] as const;
+import { ALL, byFabricBody, byFabricHead, FIELDS, type Filters, options, query, table2Body } from "./evaltables";
+import { errorMessage } from "./html";
+import type { ByFabric, EvaluationFilters, ListOf, Table2Row } from "./types";
 
 export class Evaluations {
-  private rows: EvaluationPublic[] = [];
   private readonly status: HTMLElement;
+  private gen = 0;
 
   constructor(private readonly section: HTMLElement) {
     section.innerHTML = `
@@ -25,32 +24,29 @@ export class Evaluations {
       <h3>Figure 14 <span class="muted">final success by fabric type</span></h3>
       <div class="table-wrap"><table id="by-fabric"><thead></thead><tbody></tbody></table></div>`;
     this.status = section.querySelector("#evaluations-status")!;
-    for (const f of FIELDS) this.select(f).addEventListener("change", () => this.render());
+    for (const f of FIELDS) this.select(f).addEventListener("change", () => void this.refresh());
   }
 
   private select(field: (typeof FIELDS)[number]): HTMLSelectElement {
     return this.section.querySelector<HTMLSelectElement>(`#filter-${field}`)!;
   }
 
+  /** The filters' values, then the tables. */
   async load(): Promise<void> {
+    const gen = ++this.gen;
     try {
-      const res = await getJson<ListOf<EvaluationPublic>>("/api/evaluations");
-      this.rows = res.data;
-      this.fillFilters();
-      this.render();
+      const values = await getJson<EvaluationFilters>("/api/evaluations/filters");
+      if (gen !== this.gen) return;
+      for (const f of FIELDS) {
+        const sel = this.select(f);
+        const o = options(values[f], sel.value);
+        sel.innerHTML = o.html;
+        sel.value = o.value;
+      }
+      this.status.dataset.stored = String(values.stored_rows);
+      await this.refresh();
     } catch (e) {
-      this.status.textContent = errorMessage(e);
-      this.status.classList.add("error");
-    }
-  }
-
-  private fillFilters(): void {
-    for (const f of FIELDS) {
-      const sel = this.select(f);
-      const keep = sel.value;
-      const values = distinct(this.rows, f);
-      sel.innerHTML = [ALL, ...values].map((v) => `<option value="${esc(v)}">${esc(v)}</option>`).join("");
-      sel.value = values.includes(keep) ? keep : ALL;
+      if (gen === this.gen) this.fail(e);
     }
   }
 
@@ -58,38 +54,31 @@ export class Evaluations {
     return { policy: this.select("policy").value, fabric: this.select("fabric").value, tier: this.select("tier").value };
   }
 
-  render(): void {
-    const f = this.filters();
-    this.status.classList.remove("error");
-    this.status.textContent = this.rows.length
-      ? `${this.rows.length} stored rows; the latest per policy, fabric and tier are pooled by trials`
-      : "No evaluations yet: run an evaluate job";
-    const t2 = table2(this.rows, f);
-    this.section.querySelector("#table2 tbody")!.innerHTML = t2.length
-      ? t2
-          .map(
-            (r) => `<tr data-policy="${esc(r.policy)}">
-              <td class="policy">${esc(r.policy)}</td><td class="trials">${esc(r.trials)}</td>
-              <td class="final">${pct(r.final_success_rate)}</td><td class="one-op">${pct(r.one_op_success_rate)}</td>
-              <td class="ops">${num(r.mean_operations, 2)} ± ${num(r.std_operations, 2)} (${esc(r.min_operations)}–${esc(r.max_operations)})</td></tr>`,
-          )
-          .join("")
-      : `<tr class="empty"><td colspan="5">No rows</td></tr>`;
-    const g = byFabric(this.rows, f);
-    this.section.querySelector("#by-fabric thead")!.innerHTML =
-      `<tr><th>Policy</th>${g.fabrics.map((fab) => `<th data-fabric="${esc(fab)}">${esc(fab)}</th>`).join("")}</tr>`;
-    this.section.querySelector("#by-fabric tbody")!.innerHTML = g.rows.length
-      ? g.rows
-          .map(
-            (r) => `<tr data-policy="${esc(r.policy)}"><td class="policy">${esc(r.policy)}</td>${g.fabrics
-              .map((fab) => {
-                const c = r.cells[fab];
-                const bar = c ? `<span class="bar" style="width:${(c.final_success_rate * 100).toFixed(1)}%"></span>` : "";
-                return `<td data-fabric="${esc(fab)}" title="${c ? `${c.trials} trials` : "not evaluated"}">${bar}<span class="val">${c ? pct(c.final_success_rate) : "–"}</span></td>`;
-              })
-              .join("")}</tr>`,
-          )
-          .join("")
-      : `<tr class="empty"><td>No rows</td></tr>`;
+  /** The tables for the current filters; an answer overtaken by a later change is dropped. */
+  async refresh(): Promise<void> {
+    const gen = ++this.gen;
+    const q = query(this.filters());
+    try {
+      const [t2, g] = await Promise.all([
+        getJson<ListOf<Table2Row>>(`/api/evaluations/table2${q}`),
+        getJson<ByFabric>(`/api/evaluations/by-fabric${q}`),
+      ]);
+      if (gen !== this.gen) return;
+      const stored = Number(this.status.dataset.stored ?? 0);
+      this.status.classList.remove("error");
+      this.status.textContent = stored
+        ? `${stored} stored rows; the latest per policy, fabric and tier are pooled by trials`
+        : "No evaluations yet: run an evaluate job";
+      this.section.querySelector("#table2 tbody")!.innerHTML = table2Body(t2.data);
+      this.section.querySelector("#by-fabric thead")!.innerHTML = byFabricHead(g);
+      this.section.querySelector("#by-fabric tbody")!.innerHTML = byFabricBody(g);
+    } catch (e) {
+      if (gen === this.gen) this.fail(e);
+    }
+  }
+
+  private fail(e: unknown): void {
+    this.status.textContent = errorMessage(e);
+    this.status.classList.add("error");
   }
 }

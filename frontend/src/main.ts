@@ -6,10 +6,11 @@ import { mountAnnotate } from "./annotate";
 import { mountDashboard } from "./dashboard";
 import { escapeHtml, headerHtml } from "./html";
 import { ANNOTATE, canSupervise, DASHBOARD, route } from "./routes";
-import type { Me } from "./types";
+import type { Me, UiConfig } from "./types";
 
 const root = document.querySelector<HTMLElement>("#app")!;
 let me: Me | null = null;
+let cfg: UiConfig | null = null; // the server's image size and colours, read once per login
 let dispose: (() => void) | null = null;
 
 function unmount(): void {
@@ -35,7 +36,7 @@ function showLogin(message = ""): void {
     try {
       const who = await getJson<Me>("/api/auth/me", key);
       setKey(key);
-      start(who);
+      await start(who);
     } catch (e) {
       showLogin(e instanceof ApiError ? e.message : String(e));
     }
@@ -52,7 +53,7 @@ async function logout(): Promise<void> {
 }
 
 function render(): void {
-  if (!me) return;
+  if (!me || !cfg) return;
   unmount();
   const r = route(location.hash, me.role);
   if (r.hash !== location.hash) history.replaceState(null, "", r.hash);
@@ -62,10 +63,10 @@ function render(): void {
   root.replaceChildren(page);
   const out = () => void logout();
   if (r.page === "dashboard") {
-    dispose = mountDashboard(page, me, out);
+    dispose = mountDashboard(page, me, cfg, out);
   } else if (r.page === "annotate") {
     const nav = canSupervise(me.role) ? `<a id="nav-dashboard" href="${DASHBOARD}">Dashboard</a>` : "";
-    dispose = mountAnnotate(page, me, out, nav);
+    dispose = mountAnnotate(page, me, cfg, out, nav);
   } else {
     page.innerHTML = `
       ${headerHtml(me, "dashboard", `<a id="nav-annotate" href="${ANNOTATE}">Annotate</a>`)}
@@ -77,11 +78,12 @@ function render(): void {
   }
 }
 
-function start(who: Me): void {
+async function start(who: Me): Promise<void> {
   if (who.role === "client") {
     showLogin("Client keys are for the REST API; log in with a demonstrator or supervisor key.");
     return;
   }
+  cfg = await getJson<UiConfig>("/api/config");
   me = who;
   render();
 }
@@ -91,7 +93,7 @@ window.addEventListener("hashchange", render);
 async function boot(): Promise<void> {
   if (!getKey()) return showLogin();
   try {
-    start(await getJson<Me>("/api/auth/me"));
+    await start(await getJson<Me>("/api/auth/me"));
   } catch (e) {
     setKey(null);
     showLogin(e instanceof ApiError ? e.message : String(e));

@@ -6,8 +6,8 @@ import { colour, lineChart } from "./charts";
 import { openStream } from "./events";
 import { errorMessage, esc, num, pct } from "./html";
 import { isActive, progressText } from "./jobs";
-import { drawStepImage, IMAGE_PX } from "./stepdraw";
-import type { JobPublic, ListOf, ProgressEvent, StepEvent, StepPublic, TrialPublic, TrialWithSteps } from "./types";
+import { drawStepImage } from "./stepdraw";
+import type { JobPublic, ListOf, ProgressEvent, StepEvent, StepPublic, TrialPublic, TrialWithSteps, UiConfig } from "./types";
 
 type ReplayFn = (trialId: number, stepIndex: number | null) => void;
 
@@ -71,8 +71,9 @@ function trialRow(t: TrialPublic, shown: boolean, steps: StepPublic[]): string {
     <td class="success" data-success="${esc(t.success)}">${successText(t)}</td></tr>`;
 }
 
-function stepHtml(s: StepPublic): string {
-  const canvas = (cls: string) => `<canvas class="${cls}" width="${IMAGE_PX}" height="${IMAGE_PX}"></canvas>`;
+/** A step's images on canvases the size of the server's images (`imagePx` a side). */
+export function stepHtml(s: StepPublic, imagePx: number): string {
+  const canvas = (cls: string) => `<canvas class="${cls}" width="${imagePx}" height="${imagePx}"></canvas>`;
   const after = s.after_url
     ? `<figure>${canvas("after")}<figcaption>after</figcaption></figure>`
     : `<figure class="no-after"><div class="step-failed"><strong>${esc(s.status)}</strong>
@@ -116,7 +117,11 @@ export class TrialView {
     wrap: HTMLElement; tbody: HTMLElement; detail: HTMLElement;
   };
 
-  constructor(private readonly section: HTMLElement, private readonly onReplay: ReplayFn) {
+  constructor(
+    private readonly section: HTMLElement,
+    private readonly cfg: UiConfig,
+    private readonly onReplay: ReplayFn,
+  ) {
     section.innerHTML = `
       <div class="section-head">
         <h2>Trial view <span id="trial-job" class="muted"></span></h2>
@@ -390,12 +395,12 @@ export class TrialView {
       let el = this.stepEls.get(s.id);
       if (!el) {
         const tpl = document.createElement("template");
-        tpl.innerHTML = stepHtml(s).trim();
+        tpl.innerHTML = stepHtml(s, this.cfg.image_size).trim();
         el = tpl.content.firstElementChild as HTMLElement;
         this.stepEls.set(s.id, el);
-        void drawStepImage(el.querySelector<HTMLCanvasElement>("canvas.before")!, s.before_url, s.action_px);
+        void drawStepImage(el.querySelector<HTMLCanvasElement>("canvas.before")!, s.before_url, this.cfg, s.action_px);
         const after = el.querySelector<HTMLCanvasElement>("canvas.after");
-        if (after && s.after_url) void drawStepImage(after, s.after_url);
+        if (after && s.after_url) void drawStepImage(after, s.after_url, this.cfg);
       }
       const want: ChildNode | null = prev ? prev.nextSibling : box.firstChild;
       if (want !== el) box.insertBefore(el, want);

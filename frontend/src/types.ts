@@ -76,7 +76,7 @@ export interface StepPublic {
   status: string; // ok, failed
   coverage_before: number;
   coverage_after: number | null;
-  action_px: number[]; // [x_left, y_left, x_right, y_right] in the 256-px image
+  action_px: number[]; // [x_left, y_left, x_right, y_right] in image pixels (UiConfig.image_size)
   action_table_m: number[][] | null;
   noise_px: number[] | null;
   reward: number | null;
@@ -141,6 +141,52 @@ export interface EvaluationPublic {
   max_operations: number;
   max_ops: number;
   created_at: string;
+}
+
+/** Table 2 figures of the trials of one or more stored rows, pooled by the server. */
+export interface EvaluationFigures {
+  trials: number;
+  final_success_rate: number; // 0..1
+  one_op_success_rate: number; // 0..1
+  mean_operations: number;
+  std_operations: number; // population standard deviation over the trials
+  min_operations: number;
+  max_operations: number;
+  rows: number; // stored rows pooled
+}
+
+/** GET /api/evaluations/table2: one per policy. */
+export interface Table2Row extends EvaluationFigures {
+  policy: string;
+}
+
+/** GET /api/evaluations/by-fabric (Figure 14): a fabric a policy was not run on has no cell. */
+export interface ByFabric {
+  fabrics: string[]; // in order I, II, III, IV, …
+  data: { policy: string; cells: Record<string, EvaluationFigures> }[];
+  count: number;
+}
+
+/** GET /api/evaluations/filters */
+export interface EvaluationFilters {
+  policy: string[];
+  fabric: string[];
+  tier: string[];
+  stored_rows: number;
+}
+
+export interface RGB {
+  r: number;
+  g: number;
+  b: number;
+}
+
+/** GET /api/config: what pages draw with, as the server makes its images. */
+export interface UiConfig {
+  image_size: number; // working and step images, and action_px, are this many pixels a side
+  candidate_spacing_px: number;
+  center_band_px: number;
+  colours: { left: RGB; right: RGB; pair_line: RGB };
 }
 
 export interface WorkerPublic {

@@ -1,5 +1,5 @@
 """Jobs over REST: create (202 + Location, Idempotency-Key), follow (SSE), cancel; trials,
-steps with their images, evaluation tables, workers."""
+steps with their images, workers. Evaluation tables: routes/evaluations.py."""
 
 from __future__ import annotations
 
@@ -15,7 +15,6 @@ from sqlalchemy import func, select
 
 from backend.api.deps import DatabaseDep, JobClient, ReadSession, StoreDep
 from backend.api.schemas import (
-    EvaluationPublic,
     JobCreate,
     JobPublic,
     ListOf,
@@ -25,7 +24,7 @@ from backend.api.schemas import (
     WorkerPublic,
 )
 from backend.api.routes.viewer import is_alive, viewer_path
-from flatcell.db.models import EvaluationRow, Job, JobStatus, Step, Trial, WorkerRow, utcnow
+from flatcell.db.models import Job, JobStatus, Step, Trial, WorkerRow, utcnow
 from flatcell.errors import NotFound
 from flatcell.jobs import service
 
@@ -146,20 +145,6 @@ def step_image(session: ReadSession, store: StoreDep, _: JobClient, step_id: int
         raise NotFound(f"step {step_id} failed and has no after image")
     return FileResponse(store.step_path(sha), media_type="image/png",
                         headers={"Cache-Control": "private, max-age=31536000, immutable"})
-
-
-@router.get("/evaluations", response_model=ListOf[EvaluationPublic])
-def evaluations(session: ReadSession, _: JobClient, policy: str | None = None,
-                fabric: str | None = None, tier: str | None = None,
-                job_id: int | None = None) -> object:
-    """The paper's Table 2 rows (and, by fabric, Figure 14) from stored evaluations."""
-    conds = [c for c in ((EvaluationRow.policy == policy) if policy else None,
-                         (EvaluationRow.fabric == fabric) if fabric else None,
-                         (EvaluationRow.tier == tier) if tier else None,
-                         (EvaluationRow.job_id == job_id) if job_id else None) if c is not None]
-    rows = list(session.scalars(select(EvaluationRow).where(*conds).order_by(EvaluationRow.id)))
-    return ListOf[EvaluationPublic](data=[EvaluationPublic.model_validate(r) for r in rows],
-                                    count=len(rows))
 
 
 @router.get("/workers", response_model=ListOf[WorkerPublic])

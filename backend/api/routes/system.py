@@ -1,13 +1,13 @@
-"""Health (no key needed) and who-am-I."""
+"""Health (no key needed), who-am-I, and what pages need to draw as the server does."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter
 from sqlalchemy import text
 
-from backend.api.deps import CurrentUser, ReadSession
-from backend.api.schemas import AnnotatorPublic, Health
-from flatcell import __version__
+from backend.api.deps import CurrentUser, ReadSession, SettingsDep
+from backend.api.schemas import RGB, AnnotatorPublic, Colours, Health, UiConfig
+from flatcell import __version__, colours
 
 router = APIRouter(tags=["system"])
 
@@ -21,3 +21,18 @@ def health(session: ReadSession) -> Health:
 @router.get("/auth/me", response_model=AnnotatorPublic)
 def me(user: CurrentUser) -> object:
     return user
+
+
+def _rgb(c: colours.RGB) -> RGB:
+    return RGB(r=c[0], g=c[1], b=c[2])
+
+
+@router.get("/config", response_model=UiConfig)
+def ui_config(settings: SettingsDep, _: CurrentUser) -> UiConfig:
+    """The image size, candidate grid and colours the pages draw with: one home for each, the
+    settings and flatcell.colours, and no copies of them in the browser."""
+    return UiConfig(
+        image_size=settings.image_size, candidate_spacing_px=settings.candidate_spacing_px,
+        center_band_px=settings.center_band_px,
+        colours=Colours(left=_rgb(colours.LEFT_RGB), right=_rgb(colours.RIGHT_RGB),
+                        pair_line=_rgb(colours.PAIR_LINE_RGB)))

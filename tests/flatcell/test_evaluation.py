@@ -1,0 +1,52 @@
+"""The one Table 2 aggregation: tallies of trials add up to the figures of all the trials, and a
+stored row's figures give its tally back."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from flatcell.evaluation import Figures, Tally, pool, sort_fabrics, trial_figures
+
+GROUPS = [[(True, 1), (True, 2), (False, 3), (True, 2)],
+          [(False, 5), (True, 7), (False, 6), (False, 6), (True, 8), (False, 4)],
+          [(True, 1)]]
+
+
+def numpy_figures(trials: list[tuple[bool, int]]) -> dict:
+    """What the worker stored before the tally: numpy over the trials."""
+    ops = np.array([o for _, o in trials])
+    return {"trials": len(trials), "final_success_rate": float(np.mean([s for s, _ in trials])),
+            "one_op_success_rate": sum(s and o == 1 for s, o in trials) / len(trials),
+            "mean_operations": float(ops.mean()), "std_operations": float(ops.std()),
+            "min_operations": int(ops.min()), "max_operations": int(ops.max())}
+
+
+@pytest.mark.parametrize("trials", [*GROUPS, list(itertools.chain(*GROUPS))])
+def test_trial_figures_are_numpys(trials: list[tuple[bool, int]]) -> None:
+    assert trial_figures(trials).as_dict() == pytest.approx(numpy_figures(trials))
+
+
+def test_pooled_rows_are_the_pooled_trials() -> None:
+    rows = [trial_figures(g) for g in GROUPS]
+    pooled = pool(Tally.of_row(r) for r in rows)
+    assert pooled.as_dict() == pytest.approx(numpy_figures(list(itertools.chain(*GROUPS))))
+    # in any order and grouping
+    assert pool(Tally.of_row(r) for r in reversed(rows)).as_dict() == pytest.approx(
+        pooled.as_dict())
+    assert pool([Tally.of_row(rows[0]) + Tally.of_row(rows[2]), Tally.of_row(rows[1])]
+                ).as_dict() == pytest.approx(pooled.as_dict())
+
+
+def test_a_row_round_trips_and_nothing_is_zero() -> None:
+    f = trial_figures(GROUPS[1])
+    assert Figures.of_tally(Tally.of_row(f)).as_dict() == pytest.approx(f.as_dict())
+    assert pool([]) == Figures(0, 0.0, 0.0, 0.0, 0.0, 0, 0)
+    assert Tally() + Tally.of_row(f) == Tally.of_row(f)
+
+
+def test_fabric_order() -> None:
+    assert sort_fabrics(["IV", "II", "X", "I", "III", "cotton", "IX", "II"]) == [
+        "I", "II", "III", "IV", "IX", "X", "cotton"]
