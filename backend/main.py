@@ -32,7 +32,7 @@ from flatcell.config import Settings, get_settings
 from flatcell.db.models import Annotator
 from flatcell.db.session import Database
 from flatcell.errors import FlatcellError
-from flatcell.images import ImageStore
+from flatcell.storage import Store
 
 FRONTEND_DIST = Path(__file__).resolve().parents[1] / "frontend" / "dist"
 
@@ -59,7 +59,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   description="Dual-arm fabric flattening: annotation and monitoring API.")
     app.state.settings = settings
     app.state.db = Database(settings)
-    app.state.store = ImageStore(settings.data_dir)
+    app.state.store = Store(settings.data_dir)
     app.state.key_cache = LRU[str, Annotator | None](maxsize=1024, ttl_s=KEY_TTL_S)
     app.state.candidate_cache = LRU[int, list[CandidatePublic]](maxsize=4096)
 

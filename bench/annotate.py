@@ -23,7 +23,8 @@ from flatcell.config import Settings
 from flatcell.db.migrate import upgrade
 from flatcell.db.models import Annotation, Image
 from flatcell.db.session import Database
-from flatcell.images import ImageStore, encode_png
+from flatcell.images import encode_png
+from flatcell.storage import Store
 from flatcell.ingest import ingest
 from flatcell.synth import synth_fabric
 
@@ -104,7 +105,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         settings = Settings(data_dir=data, _env_file=None)  # type: ignore[call-arg]
         upgrade(settings.database_url)
         db = Database(settings)
-        store = ImageStore(data)
+        store = Store(data)
         with db.session(write=True) as s:
             for i in range(n_images):
                 ingest(s, store, encode_png(synth_fabric(i).image), settings, source="synthetic")

@@ -88,7 +88,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         t0 = time.monotonic()
         if attached:  # what a worker does per operation (worker/episodes.py)
             viewer.show_observation(obs.image)
-            viewer.show_decision(obs.calibration, action_px=action.as_array(),
+            viewer.show_decision(obs.calibration, action=action,
                                  candidates_px=(c.left, c.right))
         cell.on_frame = viewer.on_frame if attached else None
         cell.execute(action)

@@ -94,11 +94,11 @@ def db_downgrade(revision: str = "base") -> None:
 
 def _ingest_many(items: list[tuple[str, bytes]], source: str, fabric: str | None) -> tuple[int, int]:
     from flatcell.errors import FlatcellError
-    from flatcell.images import ImageStore
+    from flatcell.storage import Store
     from flatcell.ingest import ingest
 
     settings = get_settings()
-    store = ImageStore(settings.data_dir)
+    store = Store(settings.data_dir)
     db = _database()
     added = seen = 0
     for name, data in track(items, description="ingesting", console=err):
@@ -155,7 +155,7 @@ def export_dataset(
     """Write live, not rejected labels: one NPZ per label and/or coco_keypoints.json."""
     from flatcell.db.models import AnnotationSource
     from flatcell.export import coco_keypoints, export_npz, exportable
-    from flatcell.images import ImageStore
+    from flatcell.storage import Store
 
     if fmt not in {"npz", "coco", "both"}:
         _fail(f"unknown format {fmt!r}; use npz, coco or both")
@@ -166,7 +166,7 @@ def export_dataset(
         anns = exportable(session, sources=sources)
         n = len(anns)
         if fmt in {"npz", "both"}:
-            n = export_npz(anns, ImageStore(settings.data_dir), settings, out)
+            n = export_npz(anns, Store(settings.data_dir), settings, out)
         if fmt in {"coco", "both"}:
             out.mkdir(parents=True, exist_ok=True)
             (out / "coco_keypoints.json").write_text(json.dumps(coco_keypoints(anns, settings)))

@@ -1,21 +1,33 @@
-"""The Cell interface: a simulated or real dual-arm cell, as the worker and policies see it.
+"""The cell contract: what every simulated or real dual-arm cell is, and what only some can do.
 
-`reset(seed, fabric, tier) → Observation`, `observe() → Observation`, `execute(action) →
-Outcome`. The simulated cell lives in `sim/` and is found through the registry, so this
-package never imports it.
+Every cell: ``reset(seed, fabric, tier) → Observation`` (a start: the simulator makes a seeded
+one, a real cell waits for the operator's cloth), ``observe() → Observation`` (the top image,
+its calibration and the flat cloth's area), ``execute(action) → Outcome`` (one press-and-pull).
+
+Capabilities, checked with ``isinstance`` by whoever needs them (the worker, benches):
+``Snapshots`` (save and restore the exact state: takeovers resume mid-trial), ``FaultDrills``
+(inject a failure on purpose), ``FrameSource`` (a hook per physics frame, for the 3-D viewer),
+``Records`` (a 3-D record of each operation, for replays) and ``OracleAccess`` (a demonstrator
+that uses what only a simulator knows). A cell without ``Snapshots`` resumes a trial from what
+its camera sees now.
+
+This package never imports a cell's implementation; the apps pick one (worker/cells.py).
 """
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from flatcell.calibration import Calibration
+
+if TYPE_CHECKING:
+    from flatcell.policies import Policy
 
 
 class CellUnstable(RuntimeError):
@@ -26,15 +38,21 @@ class CellUnstable(RuntimeError):
 class Observation:
     image: np.ndarray  # H×W×3 uint8 RGB, top-down
     calibration: Calibration
+    full_area_px: int  # the flat cloth's area in this camera's pixels: coverage's denominator
     info: dict[str, Any] = field(default_factory=dict)  # e.g. the sim's geometric coverage
 
 
 @dataclass(frozen=True)
 class Action:
-    """Two manipulation points in image pixels (x, y): the left arm's, then the right arm's."""
+    """Two manipulation points in image pixels (x, y): the left arm's, then the right arm's.
+
+    ``table_m`` is where they lie on the table (metres, (2, 3)), filled in once by `located`
+    so that the viewer, the cell and the step row share one conversion.
+    """
 
     left: tuple[float, float]
     right: tuple[float, float]
+    table_m: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     @classmethod
     def from_array(cls, a: np.ndarray | list[float]) -> Action:
@@ -43,6 +61,14 @@ class Action:
 
     def as_array(self) -> np.ndarray:
         return np.array([*self.left, *self.right], dtype=float)
+
+    def located(self, calibration: Calibration) -> Action:
+        """The same action with its table points. Raises OffTable."""
+        return replace(self, table_m=calibration.pixel_to_table(
+            np.array([self.left, self.right], dtype=float)))
+
+    def table_points(self, calibration: Calibration) -> np.ndarray:
+        return self.table_m if self.table_m is not None else self.located(calibration).table_m  # type: ignore[return-value]
 
 
 @dataclass
@@ -60,9 +86,18 @@ class Outcome:
 
 
 class Cell(ABC):
+    """What every cell has. ``kind`` names it in step rows and logs (sim, real)."""
+
+    kind: str
+
     @property
     @abstractmethod
     def calibration(self) -> Calibration: ...
+
+    @property
+    @abstractmethod
+    def full_area_px(self) -> int:
+        """The flat cloth's area in image pixels, measured as observations are."""
 
     @abstractmethod
     def reset(self, seed: int, fabric: str = "I", tier: str = "buckles") -> Observation: ...
@@ -73,15 +108,46 @@ class Cell(ABC):
     @abstractmethod
     def execute(self, action: Action) -> Outcome: ...
 
-    def start_recording(self, fps: float) -> None:  # noqa: B027 - optional
-        """Start keeping a light 3-D record of what the cell does (for replays)."""
-
-    def stop_recording(self) -> Recording | None:
-        """The record since start_recording, or None if this cell keeps none."""
-        return None
-
     def close(self) -> None:  # noqa: B027 - optional
-        """Release renderers, drivers and so on."""
+        """Release renderers, cameras, drivers."""
+
+
+@runtime_checkable
+class Snapshots(Protocol):
+    """The cell's exact state as bytes (~10 kB for the sim), and back: a takeover by any worker
+    resumes a trial after its last stored step."""
+
+    def snapshot(self) -> bytes: ...
+    def restore(self, snapshot: bytes) -> None: ...
+
+
+@runtime_checkable
+class FaultDrills(Protocol):
+    """Failures on purpose, to test that they are survived and recorded."""
+
+    def inject_fault(self, kind: str = "nan") -> None: ...
+
+
+@runtime_checkable
+class FrameSource(Protocol):
+    """A hook called every few physics steps with the cell (3-D viewers, cancellation)."""
+
+    def set_frame_hook(self, hook: Callable[[Any], None] | None) -> None: ...
+
+
+@runtime_checkable
+class Records(Protocol):
+    """A light 3-D record of what the cell does, per operation (replays)."""
+
+    def start_recording(self, fps: float) -> None: ...
+    def stop_recording(self) -> Recording | None: ...
+
+
+@runtime_checkable
+class OracleAccess(Protocol):
+    """A demonstrator that sees what only a simulator knows (labels, the Table 2 oracle)."""
+
+    def oracle(self, *, spacing_px: int, band_px: int) -> Policy: ...
 
 
 class Recording(ABC):
@@ -104,7 +170,7 @@ class Viewer(Protocol):
     def on_frame(self, cell: Any) -> None: ...
     def show_status(self, **fields: Any) -> None: ...
     def show_observation(self, image: np.ndarray) -> None: ...
-    def show_decision(self, calibration: Calibration, *, action_px: np.ndarray,
+    def show_decision(self, calibration: Calibration, *, action: Action,
                       candidates_px: tuple[np.ndarray, np.ndarray] | None = None,
                       pn_map: np.ndarray | None = None) -> None: ...
     def play_files(self, clips: list[tuple[Path, str, np.ndarray | None]]) -> None: ...
@@ -121,24 +187,3 @@ def reward(coverage_before: float, coverage_after: float, *, min_gap: float = 0.
 
 
 SUCCESS_COVERAGE = 0.95
-
-CELLS = {"sim": "sim.cell:SimCell"}
-VIEWERS = {"sim": "sim.viewer:CellViewer"}
-
-
-def _load(registry: dict[str, str], what: str, kind: str) -> Any:
-    try:
-        module, _, cls = registry[kind].partition(":")
-    except KeyError:
-        raise ValueError(f"unknown {what} {kind!r}; choose from {sorted(registry)}") from None
-    return getattr(importlib.import_module(module), cls)
-
-
-def make_cell(kind: str = "sim", **kwargs: Any) -> Cell:
-    """A cell by name, imported only when asked for (real cells register here too)."""
-    return _load(CELLS, "cell", kind)(**kwargs)  # type: ignore[no-any-return]
-
-
-def make_viewer(kind: str = "sim", **kwargs: Any) -> Viewer:
-    """The 3-D viewer for a kind of cell (host, port, fps)."""
-    return _load(VIEWERS, "viewer", kind)(**kwargs)  # type: ignore[no-any-return]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -30,6 +30,16 @@ class Settings(BaseSettings):
     viewer_fps: float = Field(30.0, gt=0, le=120)
     # Replay records: cloth vertices and arm joints per step at this many frames per sim second.
     replay_fps: float = Field(10.0, gt=0, le=100)
+
+    # The worker's cell: the simulated one, or a real one (an OpenCV camera, a dual-arm driver
+    # behind flatcell.control.DualArm given as "module:factory", the `flatcell calibrate` file).
+    cell: Literal["sim", "real"] = "sim"
+    real_camera: str = "0"  # a device index, a video file or a stream URL
+    real_camera_crop: str = ""  # "x,y,w,h": the table's square in the camera frame
+    real_camera_exposure: float | None = None
+    real_calibration: Path | None = None
+    real_arms: str = ""
+    real_settle_s: float = Field(1.0, ge=0, le=30)  # the cloth's settling wait after a pull
 
     # Vision (paper §3.2.1): working resolution, candidate grid, centre band.
     image_size: int = Field(256, ge=32, le=2048)

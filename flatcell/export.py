@@ -13,7 +13,8 @@ from sqlalchemy.orm import Session, joinedload
 
 from flatcell.config import Settings
 from flatcell.db.models import Annotation, AnnotationKind, AnnotationSource, Review
-from flatcell.images import ImageStore, read_png
+from flatcell.images import read_png
+from flatcell.storage import Store
 from flatcell.vision.maps import candidate_map, grasp_map
 from flatcell.vision.segment import segment
 
@@ -41,7 +42,7 @@ def exportable(session: Session, *, sources: tuple[AnnotationSource, ...]) -> li
     ).unique())
 
 
-def samples(annotations: list[Annotation], store: ImageStore, settings: Settings) -> Iterator[Sample]:
+def samples(annotations: list[Annotation], store: Store, settings: Settings) -> Iterator[Sample]:
     for ann in annotations:
         image = ann.image
         rgb = read_png(store.image_path(image.sha256))
@@ -58,7 +59,7 @@ def samples(annotations: list[Annotation], store: ImageStore, settings: Settings
         )
 
 
-def export_npz(annotations: list[Annotation], store: ImageStore, settings: Settings,
+def export_npz(annotations: list[Annotation], store: Store, settings: Settings,
                out: Path) -> int:
     """One NPZ per label plus index.json; returns the number written."""
     out.mkdir(parents=True, exist_ok=True)

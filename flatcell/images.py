@@ -85,34 +85,7 @@ def read_png(path: Path) -> np.ndarray:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
-class ImageStore:
-    """Files named by content hash under root: originals/<sha>.<ext> and images/<sha>.png."""
-
-    def __init__(self, data_dir: Path) -> None:
-        self.images = data_dir / "images"
-        self.originals = data_dir / "originals"
-        self.steps = data_dir / "steps"
-
-    def image_path(self, sha256: str) -> Path:
-        return self.images / sha256[:2] / f"{sha256}.png"
-
-    def step_path(self, sha256: str) -> Path:
-        return self.steps / sha256[:2] / f"{sha256}.png"
-
-    def put_step_png(self, png: bytes) -> str:
-        """A trial step's before/after image, by content hash; returns the hash."""
-        sha = hashlib.sha256(png).hexdigest()
-        _atomic_write(self.step_path(sha), png)
-        return sha
-
-    def put(self, sha256: str, original: bytes, ext: str, working_png: bytes) -> Path:
-        _atomic_write(self.originals / sha256[:2] / f"{sha256}.{ext}", original)
-        path = self.image_path(sha256)
-        _atomic_write(path, working_png)
-        return path
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
+def atomic_write(path: Path, data: bytes) -> None:
     """Write through a temporary file and rename, so a reader never sees half a file."""
     if path.exists():
         return  # content-addressed: the same name always holds the same bytes

@@ -12,7 +12,8 @@ from sqlalchemy.orm import Session
 from flatcell.config import Settings
 from flatcell.db.models import Candidate, FabricType, Image, Side
 from flatcell.errors import InvalidInput
-from flatcell.images import ImageStore, decode_upload, encode_png, normalise
+from flatcell.images import decode_upload, encode_png, normalise
+from flatcell.storage import Store
 from flatcell.vision.candidates import CandidateSet, grid_candidates
 from flatcell.vision.segment import NoFabricError, Segmentation, segment
 
@@ -43,7 +44,7 @@ def analyse(rgb: np.ndarray, settings: Settings, *, name: str = "image") -> Anal
 
 def ingest(
     session: Session,
-    store: ImageStore,
+    store: Store,
     data: bytes,
     settings: Settings,
     *,

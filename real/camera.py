@@ -4,7 +4,8 @@ sequence, turned into the cell's image (size×size RGB) by undistort → crop �
 The same three steps map the camera's full-frame calibration onto the cell's image
 (`calibration_for`), so a pixel the policy picks lands where it looks on the table.
 
-Image sequences (`frames/%06d.png`) go through OpenCV's CAP_IMAGES backend, which reads each
+Image sequences (`frames/%06d.png`) are live: each grab takes the newest frame written so far.
+They go through OpenCV's CAP_IMAGES backend, which reads each
 file when read() asks for it: a frame written after opening is found, and a read that finds no
 file yet can be tried again. OpenCV 5.1 treats a sequence with a single file at open time as
 one still image, though: nothing after it is read, so start a live sequence with two frames.
@@ -58,7 +59,9 @@ class OpenCVCamera:
         self._maps: tuple[tuple[int, int], np.ndarray, np.ndarray] | None = None
         is_device = isinstance(source, int)
         self.stale_frames = (2 if is_device else 0) if stale_frames is None else stale_frames
-        if isinstance(source, str) and "%" in source:
+        self._sequence = isinstance(source, str) and "%" in source
+        self._last: np.ndarray | None = None
+        if self._sequence:
             self._cap = cv2.VideoCapture(source, cv2.CAP_IMAGES)  # auto picks FFMPEG's image2
         else:
             self._cap = cv2.VideoCapture(source)
@@ -81,14 +84,33 @@ class OpenCVCamera:
     # ---- frames -------------------------------------------------------------------------
     def read_frame(self) -> np.ndarray:
         """The next raw full frame, H×W×3 uint8 RGB (no undistortion, crop or resize)."""
-        for _ in range(self.stale_frames):
-            self._cap.grab()
-        ok, frame = self._cap.read()
-        if not ok or frame is None:
-            raise CameraError(f"no frame from camera source {self.source!r}")
+        if self._sequence:
+            frame = self._newest()
+        else:
+            for _ in range(self.stale_frames):
+                self._cap.grab()
+            ok, frame = self._cap.read()
+            if not ok or frame is None:
+                raise CameraError(f"no frame from camera source {self.source!r}")
         if frame.ndim == 2:
             return cv2.cvtColor(frame, cv2.COLOR_GRAY2RGB)
         return cv2.cvtColor(frame[:, :, :3], cv2.COLOR_BGR2RGB)
+
+    def _newest(self) -> np.ndarray:
+        """A live image sequence (frames written as they are taken): the newest frame so far,
+        or the last one again when none came since (the scene has not changed)."""
+        frame = None
+        while True:
+            ok, f = self._cap.read()
+            if not ok or f is None:
+                break
+            frame = f
+        if frame is None:
+            frame = self._last
+        if frame is None:
+            raise CameraError(f"no frame from camera source {self.source!r}")
+        self._last = frame
+        return frame
 
     def process(self, frame: np.ndarray) -> np.ndarray:
         """A raw full frame → the cell's image: undistort → crop → resize (INTER_AREA)."""

@@ -48,6 +48,17 @@ class DualArmKinematics:
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
 
+    def link_poses(self, q: dict[str, np.ndarray]) -> dict[str, pin.SE3]:
+        """Each arm's base and links (frames ``{side}_base``, ``{side}_link1..6``) for joint
+        angles by side: what the scene's mocap bodies and the viewer's meshes are posed by.
+        One object per thread: the Pinocchio data inside is not shared."""
+        qfull = pin.neutral(self.model)
+        for side, q_arm in q.items():
+            qfull[self.idx_q[side]] = q_arm
+        pin.framesForwardKinematics(self.model, self.data, qfull)
+        return {name: self.data.oMf[self.frame_ids[name]] for side in q
+                for name in (f"{side}_base", *(f"{side}_link{i}" for i in range(1, 7)))}
+
     def tcp_pose(self, side: str, q_arm: np.ndarray) -> pin.SE3:
         q = pin.neutral(self.model)
         q[self.idx_q[side]] = q_arm

@@ -46,7 +46,7 @@ class Oracle:
         self.band_px = band_px
 
     def coverage(self, obs: Observation) -> float:
-        return segment(obs.image).coverage(self.cell.full_area_px)
+        return segment(obs.image).coverage(obs.full_area_px)
 
     def _vertices_for(self, pixels: np.ndarray) -> np.ndarray:
         """The cloth vertex a pad pressing at each pixel would take: the top one nearby."""
@@ -93,17 +93,14 @@ class Oracle:
         """The best of the top-ranked pairs, by rollouts from the cell's current state."""
         t0 = time.perf_counter()
         ranked = self.rank(cands)
-        state = self.cell.save_state()
-        q = {k: v.copy() for k, v in self.cell.q.items()}
+        state = self.cell.snapshot()
         best: tuple[float, int] = (-np.inf, 0)
         tries = 0
         for k, (_, action) in enumerate(ranked):
             tries += 1
             outcome = self.cell.execute(action)
             cov = self.coverage(self.cell.observe()) if outcome.ok else -np.inf
-            self.cell.restore_state(state)
-            for side, qq in q.items():
-                self.cell._pose_arm(side, qq)
+            self.cell.restore(state)
             if cov > best[0]:
                 best = (cov, k)
             if cov >= SUCCESS_COVERAGE:
@@ -114,11 +111,10 @@ class Oracle:
 
 
 class OraclePolicy(Policy):
-    """The oracle as a Policy: it needs the simulated cell it acts in."""
+    """The oracle as a Policy: it needs the simulated cell it acts in (SimCell.oracle)."""
 
     name = "oracle"
     version = Oracle.version
-    needs_cell = True
 
     def __init__(self, cell: SimCell, **kwargs: int) -> None:
         self.oracle = Oracle(cell, **kwargs)

@@ -25,11 +25,11 @@ from typing import Any
 
 import mujoco
 import numpy as np
-import pinocchio as pin
 import viser
 
 from flatcell.calibration import Calibration
 from flatcell.colours import LEFT_CANDIDATE_RGB, LEFT_RGB, RIGHT_CANDIDATE_RGB, RIGHT_RGB
+from flatcell.cell import Action
 from sim.arms import ARMS, JOINTS
 from sim.fabrics import fabric as get_fabric
 from sim.kinematics import DualArmKinematics
@@ -243,7 +243,7 @@ class CellViewer:
         self.frustum.image = image
         self.frustum.format = "jpeg"
 
-    def show_decision(self, calibration: Calibration, *, action_px: np.ndarray,
+    def show_decision(self, calibration: Calibration, *, action: Action,
                       candidates_px: tuple[np.ndarray, np.ndarray] | None = None,
                       pn_map: np.ndarray | None = None) -> None:
         """The policy's choice: candidates (left, right), chosen points, pulls, its PN map."""
@@ -260,7 +260,7 @@ class CellViewer:
                 self.server.scene.add_point_cloud("/overlay/candidates", xyz,
                                                   np.concatenate(colors), point_size=0.008,
                                                   point_shape="circle")
-        self.show_points(calibration.pixel_to_table(np.asarray(action_px, float).reshape(2, 2)))
+        self.show_points(action.table_points(calibration))
         if pn_map is not None:
             self._show_map(calibration, pn_map)
         elif self._pn is not None:
@@ -343,15 +343,11 @@ class CellViewer:
 
     # ---- drawing -----------------------------------------------------------------------
     def draw(self, frame: Frame) -> None:
-        kin = self.kin
-        qfull = np.zeros(kin.model.nq)
-        for side in ARMS:
-            qfull[kin.idx_q[side]] = frame.q[side]
-        pin.framesForwardKinematics(kin.model, kin.data, qfull)
+        poses = self.kin.link_poses(frame.q)
         with self.server.atomic():
             self.cloth.vertices = np.asarray(frame.cloth, np.float32)
             for name, handle in self.links.items():
-                placement = kin.data.oMf[kin.frame_ids[name]]
+                placement = poses[name]
                 handle.position = placement.translation
                 handle.wxyz = _wxyz(placement.rotation)
             for i, side in enumerate(ARMS):

@@ -14,7 +14,7 @@ from flatcell.auth import create_key
 from flatcell.config import Settings
 from flatcell.db.migrate import upgrade
 from flatcell.db.session import Database
-from flatcell.images import ImageStore
+from flatcell.storage import Store
 from tests.helpers import client, running_server
 
 
@@ -42,8 +42,8 @@ def db(settings: Settings) -> Iterator[Database]:
 
 
 @pytest.fixture
-def store(settings: Settings) -> ImageStore:
-    return ImageStore(settings.data_dir)
+def store(settings: Settings) -> Store:
+    return Store(settings.data_dir)
 
 
 @dataclass

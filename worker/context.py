@@ -7,12 +7,12 @@ import logging
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
+from flatcell.cell import Cell, FrameSource
 from flatcell.config import Settings
 from flatcell.db.session import Database
-from flatcell.images import ImageStore
+from flatcell.storage import Store
 
 log = logging.getLogger("flatcell.worker")
 
@@ -29,10 +29,10 @@ class LeaseLost(Exception):
 class JobContext:
     db: Database
     settings: Settings
-    store: ImageStore
+    store: Store
     worker_id: str
     job_id: int
-    get_cell: Callable[[], Any]
+    get_cell: Callable[[], Cell]
     viewer: Any = None  # flatcell.cell.Viewer of the worker, if it hosts one
     job_kind: str = ""
     cancelled: threading.Event = field(default_factory=threading.Event)
@@ -45,10 +45,11 @@ class JobContext:
         if self.cancelled.is_set():
             raise Cancelled(f"job {self.job_id} was cancelled")
 
-    def cell(self) -> Any:
+    def cell(self) -> Cell:
         """The worker's cell (made once per worker, reused across jobs and fabrics)."""
         cell = self.get_cell()
-        cell.on_frame = self._on_frame
+        if isinstance(cell, FrameSource):
+            cell.set_frame_hook(self._on_frame)
         return cell
 
     def _on_frame(self, cell: Any) -> None:
@@ -64,7 +65,3 @@ class JobContext:
             getattr(self.viewer, method)(*args, **kwargs)
         except Exception:
             log.exception("viewer %s failed", method)
-
-    @property
-    def state_dir(self) -> Path:
-        return self.settings.data_dir / "sim-states"

@@ -59,7 +59,8 @@ def run_flatten(ctx: JobContext, job: Job) -> dict:
     fault = p.get("fault") or {}
     specs = [TrialSpec(index=i, policy=p["policy"], fabric=p["fabric"], tier=p["tier"],
                        seed=p["seed_start"] + i, max_ops=p["max_ops"],
-                       fault_step=fault.get("step") if fault.get("trial") == i else None)
+                       fault_step=fault.get("step") if fault.get("trial") == i else None,
+                       fault_kind=fault.get("kind", "nan"))
              for i in range(p["trials"])]
     return _summary(_trial_loop(ctx, job, specs))
 

@@ -15,17 +15,17 @@ import threading
 import time
 import traceback
 import uuid
-from typing import Any
 
 from sqlalchemy import delete
 
-from flatcell.cell import Viewer, make_viewer
+from flatcell.cell import Cell, Viewer
 from flatcell.config import Settings
 from flatcell.db.models import JobStatus, WorkerRow, utcnow
 from flatcell.db.session import Database
 from flatcell.errors import FlatcellError
-from flatcell.images import ImageStore
+from flatcell.storage import Store
 from flatcell.jobs import service
+from worker.cells import make_cell, make_viewer
 from worker.context import Cancelled, JobContext, LeaseLost
 from worker.kinds import RUNNERS
 from worker.replays import ReplayWatcher
@@ -39,19 +39,17 @@ class Worker:
                  lease_s: float = 10.0, idle_sleep_s: float = 0.2) -> None:
         self.settings = settings
         self.db = Database(settings)
-        self.store = ImageStore(settings.data_dir)
+        self.store = Store(settings.data_dir)
         self.id = worker_id or f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.lease_s = lease_s
         self.idle_sleep_s = idle_sleep_s
-        self._cell: Any = None
+        self._cell: Cell | None = None
         self.viewer: Viewer | None = None
         self.viewer_url: str | None = None
 
-    def cell(self) -> Any:
+    def cell(self) -> Cell:
         if self._cell is None:
-            from flatcell.cell import make_cell
-
-            self._cell = make_cell("sim", library=self.settings.data_dir / "sim-states" / "library")
+            self._cell = make_cell(self.settings)
         return self._cell
 
     def _start_viewer(self) -> None:
@@ -61,10 +59,12 @@ class Worker:
         if not s.viewer_enabled:
             return
         try:
-            self.viewer = make_viewer("sim", host=s.viser_host, port=s.viser_port,
+            self.viewer = make_viewer(s.cell, host=s.viser_host, port=s.viser_port,
                                       fps=s.viewer_fps)
         except Exception:
             log.exception("no 3-D viewer: it failed to start")
+            return
+        if self.viewer is None:
             return
         host = s.viewer_advertise_host or (
             socket.gethostname() if s.viser_host in ("0.0.0.0", "::") else s.viser_host)

@@ -6,6 +6,7 @@ from dataclasses import asdict
 
 from sqlalchemy import func, select
 
+from flatcell.storage import Store
 from flatcell.db.models import AnnotationSource, Job, PolicyVersion
 from flatcell.errors import InvalidInput
 from flatcell.export import exportable, samples
@@ -59,7 +60,7 @@ def run_train(ctx: JobContext, job: Job) -> dict:
     with ctx.db.session(write=True) as s:
         version = (s.scalar(select(func.max(PolicyVersion.version))
                             .where(PolicyVersion.name == p["name"])) or 0) + 1
-        rel = f"checkpoints/{p['name']}-v{version}.pt"
+        rel = Store.checkpoint_rel(p["name"], version)
         save_checkpoint(ctx.settings.data_dir / rel, trained, cfg)
         an = trained.curves["an"]
         pn_val = trained.curves["pn"]["val_loss"]

@@ -14,14 +14,14 @@ from flatcell.auth import hash_key, resolve_key
 from flatcell.config import Settings
 from flatcell.db.models import Annotator, Role
 from flatcell.db.session import Database
-from flatcell.images import ImageStore
+from flatcell.storage import Store
 
 
 def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_store(request: Request) -> ImageStore:
+def get_store(request: Request) -> Store:
     return request.app.state.store
 
 
@@ -40,7 +40,7 @@ def get_candidate_cache(request: Request) -> LRU[int, list[CandidatePublic]]:
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 CandidateCache = Annotated[LRU[int, list[CandidatePublic]], Depends(get_candidate_cache)]
-StoreDep = Annotated[ImageStore, Depends(get_store)]
+StoreDep = Annotated[Store, Depends(get_store)]
 ReadSession = Annotated[Session, Depends(get_read_session)]
 # Writers open `db.session(write=True)` inside the endpoint, not as a dependency: on SQLite a
 # write session holds the process's write lock, and holding it across FastAPI's thread hops

@@ -15,6 +15,7 @@ from sqlalchemy import (
     ForeignKey,
     Index,
     Integer,
+    LargeBinary,
     String,
     Text,
     UniqueConstraint,
@@ -320,7 +321,9 @@ class Step(Base):
     stop_reason: Mapped[str | None] = mapped_column(String(16))
     error: Mapped[str | None] = mapped_column(Text)
     timings_s: Mapped[dict | None] = mapped_column(JSON)
-    state_file: Mapped[str | None] = mapped_column(String(255))  # sim state after, to resume
+    # The cell's snapshot after the step (cells with Snapshots; ~10 kB for the sim): a
+    # takeover by any worker resumes here. Deferred: step listings do not load it.
+    state: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
     replay_file: Mapped[str | None] = mapped_column(String(255))  # 3-D record (sim.replay)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
 

@@ -7,7 +7,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from flatcell.errors import InvalidInput
-from flatcell.policies import POLICIES
+from flatcell.policies import BUILTIN
 
 FabricCode = Literal["I", "II", "III", "IV"]
 Tier = Literal["buckles", "corner"]
@@ -42,21 +42,23 @@ def parse_learned(name: str) -> tuple[str, dict[str, str | bool]]:
 def _known_policy(name: str) -> str:
     """Built-ins by name; learned checkpoints as learned/NAME@VERSION, with options (checked
     against the database when the job is created)."""
-    if name in POLICIES:
+    if name in BUILTIN:
         return name
     if name.startswith(LEARNED_PREFIX) and "@" in name:
         parse_learned(name)
         return name
-    raise ValueError(f"unknown policy {name!r}; choose from {sorted(POLICIES)} "
+    raise ValueError(f"unknown policy {name!r}; choose from {sorted(BUILTIN)} "
                      f"or a trained learned/NAME@VERSION")
 
 
 class Fault(_Params):
-    """A fault drill: corrupt the simulation before this operation (tests, rehearsals)."""
+    """A fault drill before this operation (tests, rehearsals): ``nan`` corrupts the simulation
+    (the step is unstable, the trial fails), ``unreachable`` makes the arms refuse the move (the
+    policy tries again). Cells without fault drills refuse the job."""
 
     trial: int = Field(ge=0)
     step: int = Field(ge=0)
-    kind: Literal["nan"] = "nan"
+    kind: Literal["nan", "unreachable"] = "nan"
 
 
 class GenerateParams(_Params):

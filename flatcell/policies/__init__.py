@@ -1,7 +1,8 @@
 """Policies choose the two points: `act(perception, rng) → Action`.
 
 Built-ins: `random` (a uniform pair of candidates), `wrinkle` (the paper's Table 2 dual-arm
-wrinkle-detection baseline, our implementation), `oracle` (the simulation oracle, sim only).
+wrinkle-detection baseline, our implementation). The `oracle` comes from a cell that has
+`OracleAccess` (the simulated one).
 Learned checkpoints register here later. Every policy names itself and its version.
 """
 
@@ -20,7 +21,6 @@ from flatcell.perception import Perception
 class Policy(ABC):
     name: str
     version: str
-    needs_cell = False  # True for policies that use what only a simulator knows
     last_map: np.ndarray | None = None  # the proposal map behind the last act (learned), for viewers
 
     def reset(self) -> None:
@@ -33,9 +33,10 @@ class Policy(ABC):
 POLICIES = {
     "random": "flatcell.policies.random_pair:RandomPair",
     "wrinkle": "flatcell.policies.wrinkle:WrinkleBaseline",
-    "oracle": "sim.oracle:OraclePolicy",
 }
 
+ORACLE = "oracle"  # made by a cell with OracleAccess (the simulated one), not by make_policy
+BUILTIN = (*sorted(POLICIES), ORACLE)  # every policy name a job may ask for, but learned ones
 
 def make_policy(name: str, **kwargs: Any) -> Policy:
     try:

@@ -16,6 +16,7 @@ import torch
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from flatcell.storage import Store
 from flatcell.db.models import PolicyVersion, TrainingMetric
 from flatcell.errors import InvalidInput
 from flatcell.jobs.service import learned_policy, register_policy_version
@@ -45,7 +46,7 @@ def register_shipped(session: Session, data_dir: Path) -> list[str]:
                 PolicyVersion.name == item.name, PolicyVersion.version == item.version)):
             continue
         blob = torch.load(item.path, map_location="cpu", weights_only=True)
-        rel = f"checkpoints/{item.name}-v{item.version}.pt"
+        rel = Store.checkpoint_rel(item.name, item.version)
         (data_dir / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(item.path, data_dir / rel)
         register_policy_version(

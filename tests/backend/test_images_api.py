@@ -9,7 +9,7 @@ from sqlalchemy import func, select
 
 from flatcell.db.models import Candidate, Image
 from flatcell.db.session import Database
-from flatcell.images import ImageStore
+from flatcell.storage import Store
 from tests.helpers import encode, fabric_png
 
 
@@ -23,7 +23,7 @@ def rows(db: Database) -> tuple[int, int]:
                 s.scalar(select(func.count(Candidate.id))) or 0)
 
 
-def stored_files(store: ImageStore) -> list[str]:
+def stored_files(store: Store) -> list[str]:
     return sorted(str(p) for p in store.images.rglob("*") if p.is_file()) \
         if store.images.exists() else []
 
@@ -61,7 +61,7 @@ def encode_rgb(seed: int, ext: str) -> bytes:
     ],
 )
 def test_bad_uploads_are_refused_and_write_nothing(
-    as_role: dict[str, httpx.Client], db: Database, store: ImageStore,
+    as_role: dict[str, httpx.Client], db: Database, store: Store,
     name: str, data: bytes, status: int, message: str,
 ) -> None:
     r = upload(as_role["supervisor"], ("good.png", fabric_png(8)), (name, data))

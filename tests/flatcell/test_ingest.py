@@ -10,7 +10,8 @@ from flatcell.config import Settings
 from flatcell.db.models import Candidate, Image, Side
 from flatcell.db.session import Database
 from flatcell.errors import InvalidInput
-from flatcell.images import ImageStore, read_png
+from flatcell.images import read_png
+from flatcell.storage import Store
 from flatcell.ingest import ingest
 from tests.helpers import encode, fabric_png
 
@@ -21,7 +22,7 @@ def count(db: Database, model: type) -> int:
 
 
 def test_ingest_stores_image_mask_stats_and_candidates(
-    db: Database, store: ImageStore, settings: Settings
+    db: Database, store: Store, settings: Settings
 ) -> None:
     data = fabric_png(1)
     with db.session(write=True) as s:
@@ -49,7 +50,7 @@ def read_png_bytes(data: bytes) -> np.ndarray:
                         cv2.COLOR_BGR2RGB)
 
 
-def test_same_bytes_same_image(db: Database, store: ImageStore, settings: Settings) -> None:
+def test_same_bytes_same_image(db: Database, store: Store, settings: Settings) -> None:
     data = fabric_png(2)
     with db.session(write=True) as s:
         first, _ = ingest(s, store, data, settings, source="upload")
@@ -60,7 +61,7 @@ def test_same_bytes_same_image(db: Database, store: ImageStore, settings: Settin
 
 
 def test_large_images_are_resized_to_working_resolution(
-    db: Database, store: ImageStore, settings: Settings
+    db: Database, store: Store, settings: Settings
 ) -> None:
     import cv2
 
@@ -72,7 +73,7 @@ def test_large_images_are_resized_to_working_resolution(
         assert (image.width, image.height) == (256, 256)
 
 
-def test_no_fabric_writes_nothing(db: Database, store: ImageStore, settings: Settings) -> None:
+def test_no_fabric_writes_nothing(db: Database, store: Store, settings: Settings) -> None:
     black = encode(np.zeros((256, 256, 3), np.uint8), ".png")
     with pytest.raises(InvalidInput, match="no fabric found"):
         with db.session(write=True) as s:
@@ -81,7 +82,7 @@ def test_no_fabric_writes_nothing(db: Database, store: ImageStore, settings: Set
     assert not store.images.exists() or not any(store.images.rglob("*.png"))
 
 
-def test_unknown_fabric_type(db: Database, store: ImageStore, settings: Settings) -> None:
+def test_unknown_fabric_type(db: Database, store: Store, settings: Settings) -> None:
     with pytest.raises(InvalidInput, match="unknown fabric type 'V'"):
         with db.session(write=True) as s:
             ingest(s, store, fabric_png(3), settings, source="upload", fabric_code="V")

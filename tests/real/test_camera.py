@@ -73,24 +73,30 @@ def test_undistortion_matches_the_calibration(tmp_path: Path, view: BoardView) -
     assert fixed_px < 0.5 and raw_px > 3 * fixed_px, (fixed_px, raw_px)
 
 
-def test_image_sequence_reads_frames_written_after_opening(tmp_path: Path,
-                                                            view: BoardView) -> None:
-    """CAP_IMAGES reads each file at read(): a frame that appears later is found (given two
-    frames at open: with one, OpenCV 5.1 treats the sequence as a single still)."""
+def test_a_live_image_sequence_gives_the_newest_frame(tmp_path: Path, view: BoardView) -> None:
+    """A sequence is a camera that writes frames as it takes them: a grab is the newest one,
+    the same one again when none came since, and a frame written after opening is found
+    (given two frames at open: with one, OpenCV 5.1 treats the sequence as a single still)."""
     folder = tmp_path / "frames"
     folder.mkdir()
     bgr = cv2.cvtColor(view.image, cv2.COLOR_RGB2BGR)
-    for i in range(2):
-        cv2.imwrite(str(folder / f"{i:06d}.png"), bgr)
+    cv2.imwrite(str(folder / "000000.png"), bgr // 4)
+    cv2.imwrite(str(folder / "000001.png"), bgr)
     with OpenCVCamera(str(folder / "%06d.png"), crop=CROP) as cam:
-        cam.grab(), cam.grab()
-        with pytest.raises(CameraError, match="no frame"):
-            cam.grab()
-        cv2.imwrite(str(folder / "000002.png"), bgr // 2)
+        first = cam.grab()
+        assert np.array_equal(cam.grab(), first)
+        cv2.imwrite(str(folder / "000002.png"), bgr // 3)
+        cv2.imwrite(str(folder / "000003.png"), bgr // 2)
         late = cam.grab()
-    expected = cv2.resize((view.image // 2)[32:416, 64:448], (256, 256),
-                          interpolation=cv2.INTER_AREA)
-    assert np.array_equal(late, expected)  # PNG is lossless: exactly the pipeline's image
+    def expected(img: np.ndarray) -> np.ndarray:
+        return cv2.resize(img[32:416, 64:448], (256, 256), interpolation=cv2.INTER_AREA)
+    assert np.array_equal(first, expected(view.image))  # PNG is lossless: exactly the pipeline's
+    assert np.array_equal(late, expected(view.image // 2))
+
+
+def test_an_empty_image_sequence_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(CameraError, match="cannot open"):
+        OpenCVCamera(str(tmp_path / "none" / "%06d.png"))
 
 
 def test_clear_errors(tmp_path: Path, view: BoardView) -> None:

@@ -7,6 +7,7 @@ import pytest
 
 from flatcell.cell import Action, CellUnstable, reward
 from flatcell.vision.segment import segment
+from flatcell.control import PressPullConfig
 from sim.cell import OperationConfig, SimCell
 from flatcell.perception import perceive
 from sim.oracle import Oracle
@@ -85,7 +86,7 @@ def test_a_pull_across_a_known_buckle_flattens_it_and_stops_at_2_5_n(cell: SimCe
 
 
 def test_the_travel_limit_stops_a_pull_that_never_reaches_the_force() -> None:
-    weak = SimCell("I", operation=OperationConfig(target_force_n=1e6, travel_limit_m=0.03))
+    weak = SimCell("I", operation=OperationConfig(motion=PressPullConfig(target_force_n=1e6, travel_limit_m=0.03)))
     weak.reset(2)
     outcome = weak.execute(Action(left=(100.0, 128.0), right=(156.0, 128.0)))
     assert outcome.stop_reason == "travel" and outcome.travel_m == pytest.approx(0.03, abs=1e-3)
@@ -94,7 +95,7 @@ def test_the_travel_limit_stops_a_pull_that_never_reaches_the_force() -> None:
 
 def test_an_unstable_step_is_reported_never_returned_as_an_image(cell: SimCell) -> None:
     cell.reset(3)
-    cell.data.qvel[cell.vert_dadr[40]] = np.nan  # what a blown-up solver leaves behind
+    cell.data.qvel[cell.index.vert_dadr[40]] = np.nan  # what a blown-up solver leaves behind
     outcome = cell.execute(Action(left=(100.0, 128.0), right=(156.0, 128.0)))
     assert not outcome.ok and outcome.stop_reason == "unstable"
     assert "NaN" in (outcome.error or "") and "BADQVEL" in (outcome.error or "")

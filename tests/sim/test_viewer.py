@@ -61,7 +61,7 @@ def test_arms_are_posed_from_the_simulators_joints(viewer: CellViewer, cell: Sim
             assert abs(abs(float(np.dot(handle.wxyz, cell.data.xquat[body]))) - 1) < 1e-5
         assert np.allclose(viewer.pads[side].position, cell.pad_position(side), atol=1e-6)
     assert np.allclose(viewer.cloth.vertices, cell.cloth(), atol=1e-6)
-    assert len(viewer.cloth.vertices) == cell.nvert
+    assert len(viewer.cloth.vertices) == cell.index.nvert
 
 
 def test_frames_are_copied_only_when_due(viewer: CellViewer, cell: SimCell) -> None:
@@ -127,7 +127,7 @@ def test_interpolation_is_linear_between_frames() -> None:
 def test_the_pn_map_lies_where_the_camera_saw_it(viewer: CellViewer, cell: SimCell) -> None:
     obs = cell.reset(5000, "I", "buckles")
     cal = obs.calibration
-    viewer.show_decision(cal, action_px=np.array([100.0, 128, 156, 128]), pn_map=np.eye(64))
+    viewer.show_decision(cal, action=Action.from_array([100.0, 128, 156, 128]), pn_map=np.eye(64))
     pn = viewer._pn
     assert pn is not None and pn.visible
     rot = np.empty(9)
@@ -143,7 +143,7 @@ def test_the_pn_map_lies_where_the_camera_saw_it(viewer: CellViewer, cell: SimCe
     assert np.allclose(viewer.chosen["left"].position[:2], left[:2], atol=1e-6)
     alpha, peaks = pn.image[..., 3], np.eye(64, dtype=bool)
     assert (alpha[peaks] > 200).all() and (alpha[~peaks] == 0).all()
-    viewer.show_decision(cal, action_px=np.array([100.0, 128, 156, 128]))
+    viewer.show_decision(cal, action=Action.from_array([100.0, 128, 156, 128]))
     assert not pn.visible  # a policy without a map hides the last one
 
 
@@ -153,7 +153,7 @@ def test_a_faint_spread_pn_map_shows_only_its_brightest_pixels(viewer: CellViewe
     rng = np.random.default_rng(0)
     faint = 0.56 + 0.01 * (np.arange(64)[:, None] % 2) + 0.002 * rng.random((64, 64))
     obs = cell.reset(5000, "I", "buckles")
-    viewer.show_decision(obs.calibration, action_px=np.array([100.0, 128, 156, 128]),
+    viewer.show_decision(obs.calibration, action=Action.from_array([100.0, 128, 156, 128]),
                          pn_map=faint)
     assert viewer._pn is not None
     assert (viewer._pn.image[..., 3] > 0).mean() <= 0.16

@@ -13,9 +13,14 @@ from flatcell.config import Settings
 
 
 def start_worker(settings: Settings, *, lease_s: float = 2.0, once: bool = False,
-                 log: Path | None = None) -> subprocess.Popen[bytes]:
-    env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir), "MUJOCO_GL": "egl"}
+                 log: Path | None = None, data_dir: Path | None = None) -> subprocess.Popen[bytes]:
+    """A worker on the settings' database; with ``data_dir``, a worker of another host (its own
+    data dir, the same database)."""
+    env = {**os.environ, "FLATCELL_DATA_DIR": str(data_dir or settings.data_dir),
+           "MUJOCO_GL": "egl"}
     env.pop("FLATCELL_DATABASE_URL", None)
+    if data_dir is not None:
+        env["FLATCELL_DATABASE_URL"] = settings.database_url
     args = [sys.executable, "-m", "cli", "worker", "--lease-s", str(lease_s)]
     if once:
         args.append("--once")

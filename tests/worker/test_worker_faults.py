@@ -73,6 +73,43 @@ def test_a_killed_worker_is_taken_over_and_no_step_is_lost_or_doubled(
     assert runs[0].worker_id != runs[1].worker_id
 
 
+def test_a_takeover_right_after_an_unreachable_step_by_another_host_finishes_the_trial(
+    settings: Settings, db: Database, tmp_path: Path
+) -> None:
+    """The state a takeover resumes from is in the database, written for every step (an
+    unreachable one too), so a worker with another data dir picks the trial up."""
+    job_id = submit(db, "flatten", policy="random", trials=1, max_ops=3, seed_start=11,
+                    fault={"trial": 0, "step": 0, "kind": "unreachable"})
+    a = start_worker(settings, lease_s=2.0, log=tmp_path / "a.log")
+    try:
+        wait_for(lambda: steps_of(db, job_id).get(0, []), 90, "the first step", every=0.02)
+        os.kill(a.pid, signal.SIGKILL)
+        a.wait()
+    finally:
+        stop(a)
+    with db.session() as s:
+        written = [(st.index, st.stop_reason, st.state is not None) for st in
+                   s.scalars(select(Step).join(Trial).where(Trial.job_id == job_id))]
+    assert written == [(0, "unreachable", True)], "not killed right after the unreachable step"
+    other = tmp_path / "other-host"
+    b = start_worker(settings, lease_s=2.0, log=tmp_path / "b.log", data_dir=other)
+    try:
+        wait_for(lambda: job(db, job_id).status.finished, 150, "the job to finish")
+    finally:
+        stop(b)
+    assert job(db, job_id).status == JobStatus.succeeded, (tmp_path / "b.log").read_text()[-3000:]
+    assert steps_of(db, job_id)[0] == list(range(len(steps_of(db, job_id)[0])))  # each once
+    with db.session() as s:
+        trial = s.scalar(select(Trial).where(Trial.job_id == job_id))
+        steps = list(s.scalars(select(Step).where(Step.trial_id == trial.id)
+                               .order_by(Step.index)))
+    assert trial.status == "done" and trial.operations == len(steps) >= 2
+    assert steps[0].status == "failed" and all(st.status == "ok" for st in steps[1:])
+    # The other host wrote the images of the steps it ran under its own data dir.
+    assert all((other / "steps" / st.after_sha[:2] / f"{st.after_sha}.png").exists()
+               for st in steps[1:] if st.after_sha)
+
+
 def test_a_nan_marks_the_step_failed_and_the_job_carries_on(settings: Settings, db: Database,
                                                              tmp_path: Path) -> None:
     job_id = submit(db, "flatten", policy="random", trials=2, max_ops=2,

@@ -10,7 +10,7 @@ from backend.api.schemas import ListOf, MetricPoint, PolicyPublic
 from flatcell.db.models import PolicyVersion, TrainingMetric
 from flatcell.errors import NotFound
 from flatcell.jobs.service import learned_policy
-from flatcell.policies import POLICIES
+from flatcell.policies import BUILTIN
 
 router = APIRouter(prefix="/policies", tags=["policies"])
 BUILTIN_VERSIONS = {"random": "1", "wrinkle": "1", "oracle": "1"}
@@ -19,7 +19,7 @@ BUILTIN_VERSIONS = {"random": "1", "wrinkle": "1", "oracle": "1"}
 @router.get("", response_model=ListOf[PolicyPublic])
 def list_policies(session: ReadSession, _: JobClient) -> object:
     out = [PolicyPublic(name=n, version=BUILTIN_VERSIONS.get(n, "1"), kind="builtin")
-           for n in sorted(POLICIES)]
+           for n in sorted(BUILTIN)]
     for row in session.scalars(select(PolicyVersion).order_by(PolicyVersion.id)):
         out.append(PolicyPublic(name=row.policy_name, version=str(row.version), kind="learned",
                                 checkpoint=row.checkpoint, config=row.config,

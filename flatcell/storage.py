@@ -1,0 +1,57 @@
+"""Every artefact a deployment stores, in one place.
+
+Files under the data dir (shared by the API and the workers of a deployment): uploaded
+originals and working images, step images (all content-addressed), replays, checkpoints and
+the simulator's library of settled starts. Step snapshots (what a takeover resumes from) live in
+the database instead (``Step.state``), so a worker with another data dir can take a trial over.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+from flatcell.images import atomic_write
+
+
+class Store:
+    def __init__(self, data_dir: Path) -> None:
+        self.root = data_dir
+        self.images = data_dir / "images"
+        self.originals = data_dir / "originals"
+        self.steps = data_dir / "steps"
+
+    def path(self, rel: str | Path) -> Path:
+        """A stored artefact from the relative path a row holds."""
+        return self.root / rel
+
+    def image_path(self, sha256: str) -> Path:
+        return self.images / sha256[:2] / f"{sha256}.png"
+
+    def step_path(self, sha256: str) -> Path:
+        return self.steps / sha256[:2] / f"{sha256}.png"
+
+    def put_step_png(self, png: bytes) -> str:
+        """A trial step's before/after image, by content hash; returns the hash."""
+        sha = hashlib.sha256(png).hexdigest()
+        atomic_write(self.step_path(sha), png)
+        return sha
+
+    def put(self, sha256: str, original: bytes, ext: str, working_png: bytes) -> Path:
+        atomic_write(self.originals / sha256[:2] / f"{sha256}.{ext}", original)
+        path = self.image_path(sha256)
+        atomic_write(path, working_png)
+        return path
+
+    @staticmethod
+    def replay_rel(trial_id: int, index: int) -> str:
+        return f"replays/trial{trial_id}/step{index}.npz"
+
+    @staticmethod
+    def checkpoint_rel(name: str, version: int) -> str:
+        return f"checkpoints/{name}-v{version}.pt"
+
+    @property
+    def sim_library(self) -> Path:
+        """Settled simulator starts, filled as seeds are used (sim/library.py)."""
+        return self.root / "sim-states" / "library"

@@ -1,0 +1,131 @@
+"""RealCell: a camera over the table, two arms behind `flatcell.control.DualArm`, and the
+calibration `flatcell calibrate` wrote.
+
+It runs the same press-and-pull controller as the simulated cell. What it cannot do, it does
+not claim: no snapshots (a takeover resumes from what the camera sees), no fault drills, no
+oracle, no 3-D frames. A reset is the cloth the operator laid down: the seed, fabric and tier
+are the operator's labels for it, recorded with the trial.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from flatcell.calibration import Calibration, OffTable
+from flatcell.cell import Action, Cell, Observation, Outcome
+from flatcell.config import Settings
+from flatcell.control import DualArm, PressPull, PressPullConfig, Unreachable
+from flatcell.errors import InvalidInput
+
+
+class Camera(Protocol):
+    def grab(self) -> np.ndarray:
+        """The newest frame, H×W×3 uint8 RGB at the cell's working size."""
+
+    def close(self) -> None: ...
+
+
+class RealCell(Cell):
+    kind = "real"
+
+    def __init__(self, camera: Camera, arms: DualArm, calibration: Calibration, *,
+                 full_area_px: int, motion: PressPullConfig = PressPullConfig(),
+                 settle_s: float = 1.0) -> None:
+        self.camera = camera
+        self.arms = arms
+        self._calibration = calibration
+        self._full_area_px = full_area_px
+        self.settle_s = settle_s
+        self.controller = PressPull(arms, motion, table_z=calibration.table_z)
+
+    @property
+    def calibration(self) -> Calibration:
+        return self._calibration
+
+    @property
+    def full_area_px(self) -> int:
+        return self._full_area_px
+
+    def reset(self, seed: int, fabric: str = "I", tier: str = "buckles") -> Observation:
+        """The arms out of view, then what the camera sees: the operator's cloth."""
+        self.arms.go_home()
+        return self.observe()
+
+    def observe(self) -> Observation:
+        image = self.camera.grab()
+        if image.shape[:2] != (self._calibration.height, self._calibration.width):
+            raise RuntimeError(f"the camera gives {image.shape[1]}×{image.shape[0]} images; "
+                               f"the calibration is for {self._calibration.width}×"
+                               f"{self._calibration.height}")
+        return Observation(image=image, calibration=self._calibration,
+                           full_area_px=self._full_area_px)
+
+    def execute(self, action: Action) -> Outcome:
+        try:
+            points = action.table_points(self._calibration)
+        except OffTable as exc:
+            return Outcome(ok=False, stop_reason="off_table", error=str(exc))
+        try:
+            pull = self.controller.run(points)
+        except Unreachable as exc:
+            for side in ("left", "right"):
+                self.arms.release(side)
+            self.arms.go_home()
+            return Outcome(ok=False, stop_reason="unreachable", error=str(exc), table_points=points)
+        # The cloth settles with the arms home; the wait is in control periods, so a driver
+        # keeps servoing (and a simulated twin keeps stepping) through it.
+        self.arms.tick(max(1, int(round(self.settle_s / self.arms.control_period_s))))
+        return Outcome(ok=True, stop_reason=pull.stop_reason, travel_m=pull.travel_m,
+                       peak_force_n=pull.peak_force_n, force_trace=pull.force_trace,
+                       timings_s=pull.timings_s, table_points=points)
+
+    def close(self) -> None:
+        self.camera.close()
+        close = getattr(self.arms, "close", None)
+        if callable(close):
+            close()
+
+
+def load_factory(spec: str) -> Callable[[Settings], DualArm]:
+    """``module:callable``, the arm driver's factory (it gets the settings)."""
+    module, _, name = spec.partition(":")
+    if not module or not name:
+        raise InvalidInput("no arm driver: set FLATCELL_REAL_ARMS to module:factory, a callable "
+                           "that takes the settings and returns a flatcell.control.DualArm "
+                           "(README: a driver for the VS-087)")
+    try:
+        return getattr(importlib.import_module(module), name)  # type: ignore[no-any-return]
+    except (ImportError, AttributeError) as exc:
+        raise InvalidInput(f"arm driver {spec!r} cannot be loaded: {exc}") from None
+
+
+def parse_crop(text: str) -> tuple[int, int, int, int] | None:
+    if not text.strip():
+        return None
+    try:
+        x, y, w, h = (int(v) for v in text.split(","))
+    except ValueError:
+        raise InvalidInput(f"camera crop {text!r} is not x,y,w,h in pixels") from None
+    if w <= 0 or h <= 0 or x < 0 or y < 0:
+        raise InvalidInput(f"camera crop {text!r}: x and y ≥ 0, w and h > 0")
+    return x, y, w, h
+
+
+def real_cell(settings: Settings) -> RealCell:
+    """The real cell the settings describe (FLATCELL_CELL=real and FLATCELL_REAL_*)."""
+    from real.camera import OpenCVCamera
+
+    if settings.real_calibration is None or not settings.real_calibration.exists():
+        raise InvalidInput("the real cell needs a calibration: run `flatcell calibrate` and set "
+                           "FLATCELL_REAL_CALIBRATION to the file it wrote")
+    arms = load_factory(settings.real_arms)(settings)
+    source: int | str = (int(settings.real_camera) if settings.real_camera.isdigit()
+                         else settings.real_camera)
+    camera = OpenCVCamera(source, crop=parse_crop(settings.real_camera_crop),
+                          size=settings.image_size, exposure=settings.real_camera_exposure)
+    return RealCell(camera, arms, Calibration.load(settings.real_calibration),
+                    full_area_px=settings.full_area_px, settle_s=settings.real_settle_s)
