@@ -40,6 +40,11 @@ class StreamingArms(SimDualArm):
         if self.cell.data.time - self._last_t >= self.period_s:
             self.shoot()
 
+    def close(self) -> None:
+        """The driver's close: the twin's renderer goes with it."""
+        _TWINS.pop(self.frames.parent, None)
+        self.cell.close()
+
     def shoot(self) -> None:
         """One frame of the top camera, written whole (a reader never sees half a PNG)."""
         self.frames.mkdir(parents=True, exist_ok=True)

@@ -1,4 +1,5 @@
-"""dm_control-style contract tests of the simulated cell."""
+"""The simulated cell's physics and determinism (the contract every cell keeps is in
+tests/test_cell_contract.py)."""
 
 from __future__ import annotations
 
@@ -6,12 +7,12 @@ import numpy as np
 import pytest
 
 from flatcell.cell import Action, CellUnstable, reward
-from flatcell.vision.segment import segment
 from flatcell.control import PressPullConfig
-from sim.cell import OperationConfig, SimCell
 from flatcell.perception import perceive
+from flatcell.vision.segment import segment
+from sim.cell import OperationConfig, SimCell
 from sim.oracle import Oracle
-from sim.states import Band, VERTEX_RADIUS_M, buckle
+from sim.states import VERTEX_RADIUS_M, Band, buckle
 
 
 def coverage(cell: SimCell, image: np.ndarray) -> float:
@@ -94,23 +95,27 @@ def test_the_travel_limit_stops_a_pull_that_never_reaches_the_force() -> None:
 
 
 def test_an_unstable_step_is_reported_never_returned_as_an_image(cell: SimCell) -> None:
-    cell.reset(3)
+    start = cell.reset(3)
     cell.data.qvel[cell.index.vert_dadr[40]] = np.nan  # what a blown-up solver leaves behind
     outcome = cell.execute(Action(left=(100.0, 128.0), right=(156.0, 128.0)))
     assert not outcome.ok and outcome.stop_reason == "unstable"
     assert "NaN" in (outcome.error or "") and "BADQVEL" in (outcome.error or "")
     with pytest.raises(CellUnstable, match="needs a reset"):
         cell.observe()
-    assert np.isfinite(cell.reset(3).image).all()  # a reset recovers
+    again = cell.reset(3)  # a reset recovers: the same start as before the blow-up
+    assert np.array_equal(again.image, start.image)
+    assert 0.55 <= coverage(cell, again.image) <= 0.95
 
 
 def test_an_unreachable_point_is_refused_with_the_reason(cell: SimCell) -> None:
-    cell.reset(4)
+    start = cell.reset(4)
     far = cell.calibration.world_to_pixel(np.array([[0.45, 0.3, 0.0]]))[0]
     outcome = cell.execute(Action(left=tuple(far), right=(156.0, 128.0)))
     assert not outcome.ok and outcome.stop_reason == "unreachable"
     assert "cannot reach" in (outcome.error or "")
-    assert np.isfinite(cell.observe().image).all()
+    # Refused before any pad touched the cloth: the cell is as it was, the arms at home.
+    assert np.array_equal(cell.observe().image, start.image)
+    assert all(np.allclose(cell.q[s], cell.arms.q_home[s]) for s in ("left", "right"))
 
 
 def test_the_oracle_beats_its_first_guess_and_leaves_the_state_alone(cell: SimCell) -> None:
