@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from flatcell.cell import SUCCESS_COVERAGE, Action
+from flatcell.config import default
 from flatcell.perception import perceive
 from flatcell.policies.learned import LearnedPolicy
 from flatcell.policies.shipped import SHIPPED
@@ -28,7 +29,7 @@ from sim.cell import SimCell
 from sim.oracle import Oracle
 
 HELD_OUT_SEED = 60_000  # Table 1's held-out starts: no labelling or evaluation job uses them
-SPACING_PX = 12
+SPACING_PX = default("candidate_spacing_px")
 VARIANTS: dict[str, dict[str, Any]] = {
     "an_raw": {"decision": "an", "snap": False},
     "an_snapped": {"decision": "an", "snap": True},

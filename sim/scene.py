@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from flatcell.config import default
 from sim.arms import ARMS, arm_mocap_bodies
 from sim.fabrics import CLOTH_SIDE_M, Fabric
 
@@ -31,7 +32,7 @@ class SceneConfig:
     iterations: int = 100
     tolerance: float = 1e-6
     cloth_damping: float = 0.1
-    image_size: int = 256
+    image_size: int = default("image_size")  # the working resolution of every image
     selfcollide: str = "auto"
 
 
@@ -45,7 +46,8 @@ def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig(), *, assets: s
     pads = "".join(
         f'<body name="{side}_pad" mocap="true" pos="{x} 0 0.3">'
         f'<geom name="{side}_pad" type="cylinder" size="{PAD_RADIUS_M} {PAD_HALF_HEIGHT_M}" '
-        f'pos="0 0 {PAD_HALF_HEIGHT_M}" rgba="{rgba}" group="{GROUP_PADS}" friction="1.2 0.005 0.0001" '
+        f'pos="0 0 {PAD_HALF_HEIGHT_M}" rgba="{rgba}" group="{GROUP_PADS}" '
+        f'friction="1.2 0.005 0.0001" '
         f'{SOFT_PAD}/></body>'
         for side, x, rgba in (("left", -0.3, "0.1 0.75 0.1 1"), ("right", 0.3, "0.85 0.1 0.1 1"))
     )

@@ -16,6 +16,7 @@ viser has no authentication: bind it to loopback; the API proxies it for supervi
 
 from __future__ import annotations
 
+import itertools
 import logging
 import threading
 import time
@@ -28,8 +29,9 @@ import numpy as np
 import viser
 
 from flatcell.calibration import Calibration
-from flatcell.colours import LEFT_CANDIDATE_RGB, LEFT_RGB, RIGHT_CANDIDATE_RGB, RIGHT_RGB
 from flatcell.cell import Action
+from flatcell.control import TARGET_FORCE_N
+from flatcell.colours import LEFT_CANDIDATE_RGB, LEFT_RGB, RIGHT_CANDIDATE_RGB, RIGHT_RGB
 from sim.arms import ARMS, JOINTS
 from sim.fabrics import fabric as get_fabric
 from sim.kinematics import DualArmKinematics
@@ -38,7 +40,6 @@ from sim.replay import Frame, interpolate, load_frames
 from sim.scene import CAMERA_FOVY_DEG, CAMERA_HEIGHT_M, build_mjcf
 
 log = logging.getLogger("flatcell.viewer")
-TARGET_FORCE_N = 2.5
 AIR_MOVE_S = 0.3  # how long a replay takes over a move that took no simulated time
 CLOTH_RGB = (236, 236, 230)
 MAP_FLOOR = 0.5  # of the min-max normalised PN map: below it, transparent
@@ -77,7 +78,7 @@ class _Player:
             frames = clip.frames
             if len(frames) == 1:
                 self.segments.append((clip, frames[0], frames[0], AIR_MOVE_S))
-            for a, b in zip(frames, frames[1:]):
+            for a, b in itertools.pairwise(frames):
                 dt = b.t - a.t
                 self.segments.append((clip, a, b, dt if dt > 1e-6 else AIR_MOVE_S))
         self.duration = sum(s[3] for s in self.segments)
@@ -189,7 +190,7 @@ class CellViewer:
         gui.configure_theme(control_width="small", show_share_button=False)
         self.gui_status = gui.add_markdown("**Idle**: waiting for a job")
         self.gui_phase = gui.add_markdown("")
-        gui.add_markdown("Internal force (target 2.5 N)")
+        gui.add_markdown(f"Internal force (target {TARGET_FORCE_N} N)")
         self.gui_force = gui.add_progress_bar(0.0, color="orange")
         self.gui_replay = gui.add_markdown("", visible=False)
         self.gui_pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
