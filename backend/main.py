@@ -13,7 +13,6 @@ from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from backend.api.caches import KEY_TTL_S, LRU
-from backend.api.schemas import CandidatePublic
 from backend.api.routes import (
     admin,
     annotation,
@@ -27,6 +26,7 @@ from backend.api.routes import (
     system,
     viewer,
 )
+from backend.api.schemas import CandidatePublic
 from flatcell import __version__
 from flatcell.config import Settings, get_settings
 from flatcell.db.models import Annotator

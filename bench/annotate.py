@@ -24,8 +24,8 @@ from flatcell.db.migrate import upgrade
 from flatcell.db.models import Annotation, Image
 from flatcell.db.session import Database
 from flatcell.images import encode_png
-from flatcell.storage import Store
 from flatcell.ingest import ingest
+from flatcell.storage import Store
 from flatcell.synth import synth_fabric
 
 
@@ -131,7 +131,8 @@ def run(quick: bool = False) -> dict[str, Any]:
         db.dispose()
     return {
         "bench": "annotate", "labellers": labellers, "images": images,
-        "health_closed_loop_baseline": floor, "closed_loop": closed, "paced": {"think_s": THINK_S, **paced},
+        "health_closed_loop_baseline": floor, "closed_loop": closed,
+        "paced": {"think_s": THINK_S, **paced},
         "acknowledged": len(acked), "stored": stored,
         "lost": len(acked) - distinct, "doubled": sum(1 for _, n in per_image if n > 1),
         "database": "sqlite (WAL)",

@@ -59,7 +59,7 @@ def _train_rate(size: int, batches: int) -> dict[str, float]:
     c = (torch.rand(batch, 1, size, size) > 0.99).float()
     g = (torch.rand(batch, 1, size, size) > 0.995).float()
     pts = torch.rand(batch, 4)
-    for name, net, opt in (("pn", pn, opt_p), ("an", an, opt_a)):
+    for name, opt in (("pn", opt_p), ("an", opt_a)):
         t = time.perf_counter()
         for _ in range(batches):
             loss = (proposal_loss(pn(x, c), g) if name == "pn"

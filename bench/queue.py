@@ -105,4 +105,5 @@ def run(quick: bool = False) -> dict[str, Any]:
     return {"bench": "queue", "database": "sqlite (WAL)", "claims": claims,
             "flatten_random": {"one_worker": one, "two_workers": two,
                                "speedup": round(two["trials_per_hour"] / one["trials_per_hour"], 2),
-                               "note": "each worker starts its own simulator (~3 s) inside the wall time"}}
+                               "note": "each worker starts its own simulator (~3 s) "
+                                       "inside the wall time"}}

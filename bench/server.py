@@ -29,7 +29,7 @@ def api_process(data_dir: Path, **env: str) -> Iterator[str]:
     full_env.pop("FLATCELL_DATABASE_URL", None)
     log = open(data_dir / "api.log", "w")  # noqa: SIM115 - closed below
     proc = subprocess.Popen([sys.executable, "-m", "cli", "serve"], env=full_env,
-                            stdout=subprocess.DEVNULL, stderr=open(os.environ.get("FLATCELL_BENCH_SERVER_LOG", os.devnull), "w") if False else subprocess.PIPE)
+                            stdout=subprocess.DEVNULL, stderr=log)
     base = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 30

@@ -11,8 +11,8 @@ import mujoco
 import numpy as np
 
 from flatcell.cell import Action
-from sim.cell import OperationConfig, SimCell
 from flatcell.perception import perceive
+from sim.cell import OperationConfig, SimCell
 from sim.scene import SceneConfig
 
 

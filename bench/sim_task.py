@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 
 from flatcell.cell import SUCCESS_COVERAGE, Action
-from sim.cell import SimCell
 from flatcell.perception import perceive
+from sim.cell import SimCell
 from sim.oracle import Oracle
 from sim.states import TIERS
 

@@ -46,7 +46,8 @@ def calibrate(
     dictionary: Annotated[str, typer.Option(help="ArUco dictionary")] = "DICT_5X5_100",
     legacy_pattern: Annotated[bool, typer.Option(
         help="a board from OpenCV < 4.6 or calib.io with an even row count")] = False,
-    crop: Annotated[str | None, typer.Option(help="x,y,w,h of the cell's image in the frame")] = None,
+    crop: Annotated[str | None,
+                    typer.Option(help="x,y,w,h of the cell's image in the frame")] = None,
     size: Annotated[int, typer.Option(help="the cell's image side in px (0: no resize)")] = 256,
     min_corners: Annotated[int, typer.Option(help="fewer ChArUco corners is an error")] = 6,
     out: Annotated[Path, typer.Option(help="where the calibration JSON goes")] = Path(

@@ -92,10 +92,11 @@ def db_downgrade(revision: str = "base") -> None:
     downgrade(get_settings().database_url, revision)
 
 
-def _ingest_many(items: list[tuple[str, bytes]], source: str, fabric: str | None) -> tuple[int, int]:
+def _ingest_many(items: list[tuple[str, bytes]], source: str,
+                 fabric: str | None) -> tuple[int, int]:
     from flatcell.errors import FlatcellError
-    from flatcell.storage import Store
     from flatcell.ingest import ingest
+    from flatcell.storage import Store
 
     settings = get_settings()
     store = Store(settings.data_dir)
@@ -206,7 +207,8 @@ def keys_revoke(prefix: str) -> None:
 
 @app.command()
 def bootstrap(
-    generate: Annotated[int, typer.Option(help="simulated fabrics to render on an empty queue")] = 40,
+    generate: Annotated[int,
+                        typer.Option(help="simulated fabrics to render on an empty queue")] = 40,
     synthetic: Annotated[int, typer.Option(help="or synthetic images, added at once")] = 0,
 ) -> None:
     """First-run setup for `make run`: starter keys, the shipped policies, and something to
@@ -623,7 +625,8 @@ def ship(
     policy: Annotated[str, typer.Argument(help="the trained learned/NAME@V")],
     out: Annotated[Path, typer.Option(help="where the shippable file goes")],
     decision: Annotated[str, typer.Option(help="an (the paper) or pn (the PN map alone)")] = "an",
-    avoid_repeats: Annotated[bool, typer.Option(help="never repeat a pull that did nothing")] = True,
+    avoid_repeats: Annotated[bool,
+                             typer.Option(help="never repeat a pull that did nothing")] = True,
     tta: Annotated[bool, typer.Option(help="average over the image's flips")] = False,
 ) -> None:
     """Pack a trained policy for the repository: half-precision weights, settings, curves."""

@@ -1,4 +1,5 @@
-"""API keys: `fc_<prefix>_<secret>`, stored as SHA-256 (keys are random, so a slow hash adds nothing)."""
+"""API keys: `fc_<prefix>_<secret>`, stored as SHA-256 (keys are random, so a slow hash adds
+nothing)."""
 
 from __future__ import annotations
 

@@ -61,7 +61,7 @@ class Settings(BaseSettings):
     lease_seconds: int = Field(300, ge=1)
 
     @model_validator(mode="after")
-    def _default_database(self) -> "Settings":
+    def _default_database(self) -> Settings:
         if not self.database_url:
             self.database_url = f"sqlite:///{(self.data_dir / 'flatcell.db').as_posix()}"
         return self

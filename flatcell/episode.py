@@ -10,6 +10,7 @@ state; an unstable one ends the trial as failed.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
@@ -23,8 +24,8 @@ from flatcell.cell import (
     FaultDrills,
     Observation,
     Outcome,
-    Records,
     Recording,
+    Records,
     Snapshots,
     reward,
 )
@@ -103,10 +104,8 @@ class Episode:
                 noise = rng.normal(0.0, self.sigma_px, size=4)
                 lim = float(obs.image.shape[0] - 1)
                 action = Action.from_array(np.clip(action.as_array() + noise, 0.0, lim))
-            try:
+            with contextlib.suppress(OffTable):  # the cell reports it as off_table
                 action = action.located(obs.calibration)
-            except OffTable:
-                pass  # the cell reports it as off_table
             if self.fault_step == k:
                 cell.inject_fault(self.fault_kind)  # type: ignore[attr-defined]
             self.on_decision(k, obs, seen, action)

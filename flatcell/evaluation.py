@@ -68,7 +68,8 @@ class Tally:
 
     @classmethod
     def of_trial(cls, *, success: bool, operations: int) -> Tally:
-        return cls(trials=1, successes=int(success), one_op_successes=int(success and operations == 1),
+        return cls(trials=1, successes=int(success),
+                   one_op_successes=int(success and operations == 1),
                    mean_operations=float(operations), min_operations=operations,
                    max_operations=operations)
 

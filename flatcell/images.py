@@ -12,8 +12,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from PIL import Image as PILImage
-from PIL import UnidentifiedImageError
+from PIL import Image as PILImage, UnidentifiedImageError
 
 from flatcell.errors import InvalidInput, TooLarge
 
@@ -55,7 +54,8 @@ def decode_upload(
             raise
         raise InvalidInput(f"{name}: the image data is damaged or truncated ({exc})") from None
     if min(w, h) < min_side:
-        raise InvalidInput(f"{name}: {w}×{h} is too small; each side must be at least {min_side} px")
+        raise InvalidInput(
+            f"{name}: {w}×{h} is too small; each side must be at least {min_side} px")
     return Decoded(rgb=rgb, sha256=hashlib.sha256(data).hexdigest(), ext=FORMATS[fmt])
 
 

@@ -81,7 +81,8 @@ def ingest(
     )
     image.candidates = [
         Candidate(x=int(x), y=int(y), side=side)
-        for side, pts in ((Side.left, result.candidates.left), (Side.right, result.candidates.right))
+        for side, pts in ((Side.left, result.candidates.left),
+                          (Side.right, result.candidates.right))
         for x, y in pts
     ]
     try:

@@ -56,4 +56,5 @@ def synth_fabric(seed: int, *, size: int = default("image_size"),
     image[mask == 1] = (255.0 * shade[mask == 1])[:, None]
     image += rng.normal(0.0, 3.0, size=image.shape)
     img = np.clip(image, 0, 255).astype(np.uint8)
-    return SynthFabric(image=img, polygon=pts, area_px=float(cv2.contourArea(pts.astype(np.float32))))
+    return SynthFabric(image=img, polygon=pts,
+                       area_px=float(cv2.contourArea(pts.astype(np.float32))))

@@ -55,7 +55,8 @@ def _link_geom(i: int, *, attrs: str) -> str:
             f'size="{0.05 - 0.006 * i:.3f}" rgba="0.85 0.85 0.88 1" mass="{MASSES[i]}" {attrs}/>')
 
 
-BASE_GEOM = '<geom type="cylinder" size="0.08 0.1" pos="0 0 0.1" rgba="0.3 0.3 0.32 1" mass="5" {attrs}/>'
+BASE_GEOM = ('<geom type="cylinder" size="0.08 0.1" pos="0 0 0.1" rgba="0.3 0.3 0.32 1" '
+             'mass="5" {attrs}/>')
 
 
 def arm_body(side: str) -> str:
@@ -81,7 +82,8 @@ def arm_mocap_bodies(side: str, *, group: int) -> str:
     """
     attrs = f'contype="0" conaffinity="0" group="{group}"'
     bodies = [f'<body name="{side}_base_vis" mocap="true">{BASE_GEOM.format(attrs=attrs)}</body>']
-    bodies += [f'<body name="{side}_link{i + 1}_vis" mocap="true">{_link_geom(i, attrs=attrs)}</body>'
+    bodies += [f'<body name="{side}_link{i + 1}_vis" mocap="true">'
+               f'{_link_geom(i, attrs=attrs)}</body>'
                for i in range(len(JOINTS))]
     return "".join(bodies)
 

@@ -279,7 +279,8 @@ class SimCell(Cell):
         raise CellUnstable(f"no stable initial state in the coverage window for seed {seed}")
 
     def reset_to(self, cloth: np.ndarray, settle_s: float = 0.5) -> Observation:
-        """Start from a given cloth shape ((N, 3) vertex positions), settled: for tests and tools."""
+        """Start from a given cloth shape ((N, 3) vertex positions), settled: for tests and
+        tools."""
         mujoco.mj_resetData(self.model, self.data)
         self._release_grips()
         self.home()
@@ -293,7 +294,8 @@ class SimCell(Cell):
     def observe(self) -> Observation:
         if self._unstable is not None:
             raise CellUnstable(f"the cell needs a reset: {self._unstable}")
-        info = {"geometric_coverage": self.geometric_coverage(), "sim_time_s": float(self.data.time)}
+        info = {"geometric_coverage": self.geometric_coverage(),
+                "sim_time_s": float(self.data.time)}
         return Observation(image=self.render(), calibration=self._calibration,
                            full_area_px=self.full_area_px, info=info)
 

@@ -28,7 +28,8 @@ class Band:
     taper: float  # relative change of compression from the ridge's middle to its ends
 
 
-def arch_profile(chord: float, arc: float, n: int = 120) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def arch_profile(chord: float, arc: float,
+                 n: int = 120) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A sin² bump over ``chord`` whose length is ``arc``: samples (ξ, z, length so far)."""
     xi = np.linspace(0.0, chord, n)
     shape = np.sin(np.pi * xi / chord) ** 2
@@ -58,7 +59,8 @@ def buckle(s0: float, bands: list[Band], ridge: float) -> tuple[float, float]:
         if s0 <= start_mat + b.chord + c:
             xi, z, s = arch_profile(b.chord, b.chord + c)
             sigma = s0 - start_mat
-            return start_def + float(np.interp(sigma, s, xi)) + 0.5 * total, float(np.interp(sigma, s, z))
+            return (start_def + float(np.interp(sigma, s, xi)) + 0.5 * total,
+                    float(np.interp(sigma, s, z)))
         before += c
     return s0 - before + 0.5 * total, 0.0
 

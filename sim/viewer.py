@@ -30,8 +30,8 @@ import viser
 
 from flatcell.calibration import Calibration
 from flatcell.cell import Action
-from flatcell.control import TARGET_FORCE_N
 from flatcell.colours import LEFT_CANDIDATE_RGB, LEFT_RGB, RIGHT_CANDIDATE_RGB, RIGHT_RGB
+from flatcell.control import TARGET_FORCE_N
 from sim.arms import ARMS, JOINTS
 from sim.fabrics import fabric as get_fabric
 from sim.kinematics import DualArmKinematics

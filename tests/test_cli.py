@@ -155,9 +155,11 @@ def test_bootstrap_a_second_time_changes_nothing(settings: Settings) -> None:
 
 
 def test_jobs_commands(settings: Settings) -> None:
-    bad = run(settings, "jobs", "submit", "flatten", "-p", "policy=nope", "-p", "trials=1", ok=False)
+    bad = run(settings, "jobs", "submit", "flatten", "-p", "policy=nope", "-p", "trials=1",
+              ok=False)
     assert bad.returncode == 2 and "unknown policy 'nope'" in bad.stderr
-    job_id = run(settings, "jobs", "submit", "generate", "-p", "count=2", "--no-follow").stdout.strip()
+    job_id = run(settings, "jobs", "submit", "generate", "-p", "count=2",
+                 "--no-follow").stdout.strip()
     assert job_id == "1"
     assert "generate     queued" in run(settings, "jobs", "list").stdout
     run(settings, "jobs", "cancel", job_id)

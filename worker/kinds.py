@@ -86,7 +86,8 @@ def run_evaluate(ctx: JobContext, job: Job) -> dict:
             raise InvalidInput(f"no stored seed list {p['seed_list']!r}")
         seeds = list(seed_list.seeds)[: p["seeds"] or None]
     with ctx.db.session(write=True) as s:
-        set_progress(s, job.id, job.progress_done, len(p["policies"]) * len(p["fabrics"]) * len(seeds))
+        set_progress(s, job.id, job.progress_done,
+                     len(p["policies"]) * len(p["fabrics"]) * len(seeds))
     specs = [TrialSpec(index=(pi * len(p["fabrics"]) + fi) * len(seeds) + si, policy=policy,
                        fabric=fabric, tier=p["tier"], seed=seed, max_ops=p["max_ops"])
              for pi, policy in enumerate(p["policies"])

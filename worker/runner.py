@@ -23,8 +23,8 @@ from flatcell.config import Settings
 from flatcell.db.models import JobStatus, WorkerRow, utcnow
 from flatcell.db.session import Database
 from flatcell.errors import FlatcellError
-from flatcell.storage import Store
 from flatcell.jobs import service
+from flatcell.storage import Store
 from worker.cells import make_cell, make_viewer
 from worker.context import Cancelled, JobContext, LeaseLost
 from worker.kinds import RUNNERS
@@ -174,7 +174,8 @@ class Worker:
         except FlatcellError as exc:
             status, error = JobStatus.failed, exc.message
         except Exception as exc:  # noqa: BLE001 - recorded on the job, the worker carries on
-            status, error = JobStatus.failed, f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"
+            status = JobStatus.failed
+            error = f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"
         finally:
             done.set()
             beat.join(timeout=5)

@@ -6,13 +6,13 @@ from dataclasses import asdict
 
 from sqlalchemy import func, select
 
-from flatcell.storage import Store
 from flatcell.db.models import AnnotationSource, Job, PolicyVersion
 from flatcell.errors import InvalidInput
 from flatcell.export import exportable, samples
 from flatcell.jobs.service import learned_policy, register_policy_version, set_progress
 from flatcell.learning.data import split, to_arrays
 from flatcell.learning.train import TrainConfig, load_checkpoint, save_checkpoint, train_both
+from flatcell.storage import Store
 from worker.context import JobContext
 
 

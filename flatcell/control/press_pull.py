@@ -89,7 +89,7 @@ class PressPull:
     def run(self, points: np.ndarray) -> PullResult:
         """Press and pull at two table points ((2, 3): left, right). Raises Unreachable (the
         arms are sent home first) and whatever the arms raise (e.g. CellUnstable)."""
-        cfg, arms, dt = self.cfg, self.arms, self.arms.control_period_s
+        arms, dt = self.arms, self.arms.control_period_s
         timings: dict[str, float] = {}
         self._ticks = 0
         wall0 = time.perf_counter()

@@ -16,7 +16,7 @@ from flatcell.config import Settings
 
 def make_engine(url: str, *, busy_timeout_ms: int = 5000) -> Engine:
     parsed = make_url(url)
-    if not parsed.get_backend_name() == "sqlite":
+    if parsed.get_backend_name() != "sqlite":
         return create_engine(url, pool_pre_ping=True)
     if parsed.database and parsed.database != ":memory:":
         Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)

@@ -18,7 +18,8 @@ class _Params(BaseModel):
 
 
 LEARNED_PREFIX = "learned/"
-# Decision options a learned policy takes after its name: learned/il@1?decision=an&avoid_repeats=false
+# Decision options a learned policy takes after its name:
+# learned/il@1?decision=an&avoid_repeats=false
 LEARNED_OPTIONS: dict[str, tuple[str, ...]] = {"decision": ("an", "pn"),
                                                "snap": ("true", "false"),
                                                "avoid_repeats": ("true", "false"),
@@ -32,9 +33,11 @@ def parse_learned(name: str) -> tuple[str, dict[str, str | bool]]:
     for item in filter(None, query.split("&")):
         key, _, value = item.partition("=")
         if key not in LEARNED_OPTIONS:
-            raise ValueError(f"unknown option {key!r} of {base}; choose from {sorted(LEARNED_OPTIONS)}")
+            raise ValueError(
+                f"unknown option {key!r} of {base}; choose from {sorted(LEARNED_OPTIONS)}")
         if value not in LEARNED_OPTIONS[key]:
-            raise ValueError(f"{key}={value!r} in {name!r}: choose from {list(LEARNED_OPTIONS[key])}")
+            raise ValueError(
+                f"{key}={value!r} in {name!r}: choose from {list(LEARNED_OPTIONS[key])}")
         options[key] = value if key == "decision" else value == "true"
     return base, options
 
@@ -184,7 +187,8 @@ def validate_params(kind: str, params: dict) -> dict:
         return model.model_validate(params).model_dump(mode="json")
     except ValidationError as exc:
         problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc']) or 'params'}: {e['msg'].removeprefix('Value error, ')}"
+            f"{'.'.join(str(p) for p in e['loc']) or 'params'}: "
+            f"{e['msg'].removeprefix('Value error, ')}"
             for e in exc.errors()
         )
         raise InvalidInput(f"invalid {kind} params: {problems}") from None

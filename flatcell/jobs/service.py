@@ -15,8 +15,16 @@ from sqlalchemy import func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from flatcell.db.models import (Annotator, Job, JobRun, JobStatus, PolicyVersion, SeedList,
-                               TrainingMetric, utcnow)
+from flatcell.db.models import (
+    Annotator,
+    Job,
+    JobRun,
+    JobStatus,
+    PolicyVersion,
+    SeedList,
+    TrainingMetric,
+    utcnow,
+)
 from flatcell.errors import Conflict, InvalidInput, NotFound
 from flatcell.jobs.params import LEARNED_PREFIX, parse_learned, validate_params
 
@@ -124,7 +132,8 @@ def claim(session: Session, worker_id: str, *, lease_s: float,
     return job
 
 
-def heartbeat(session: Session, job_id: int, worker_id: str, *, lease_s: float) -> tuple[bool, bool]:
+def heartbeat(session: Session, job_id: int, worker_id: str, *,
+              lease_s: float) -> tuple[bool, bool]:
     """Renew the lease; returns (still ours, cancel requested)."""
     job = session.get(Job, job_id, populate_existing=True)
     if job is None or job.worker_id != worker_id or job.status != JobStatus.running:

@@ -26,8 +26,10 @@ from torch import nn
 
 def double_conv(c_in: int, c_out: int) -> nn.Sequential:
     return nn.Sequential(
-        nn.Conv2d(c_in, c_out, 3, padding=1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True),
-        nn.Conv2d(c_out, c_out, 3, padding=1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True),
+        nn.Conv2d(c_in, c_out, 3, padding=1, bias=False), nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(c_out, c_out, 3, padding=1, bias=False), nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
     )
 
 
@@ -54,7 +56,8 @@ class ProposalNet(nn.Module):
         return [p for m in (self.up, self.dec, self.head) for p in m.parameters()]
 
     def forward(self, seg: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
-        """seg (B, C, H, W) in [0, 1], candidates (B, 1, H, W) in {0, 1} → (B, 1, H, W) in (0, 1)."""
+        """seg (B, C, H, W) in [0, 1], candidates (B, 1, H, W) in {0, 1}
+        → (B, 1, H, W) in (0, 1)."""
         skips = []
         x = seg
         for block in self.enc:
@@ -70,7 +73,8 @@ class ProposalNet(nn.Module):
 
 
 def haar_downsample(x: torch.Tensor) -> torch.Tensor:
-    """One level of the Haar wavelet transform: (B, C, H, W) → (B, 4C, H/2, W/2) [LL, LH, HL, HH]."""
+    """One level of the Haar wavelet transform:
+    (B, C, H, W) → (B, 4C, H/2, W/2) [LL, LH, HL, HH]."""
     a, b = x[..., 0::2, 0::2], x[..., 0::2, 1::2]
     c, d = x[..., 1::2, 0::2], x[..., 1::2, 1::2]
     return torch.cat([(a + b + c + d) / 2, (a - b + c - d) / 2,

@@ -21,9 +21,10 @@ from flatcell.perception import Perception
 class Policy(ABC):
     name: str
     version: str
-    last_map: np.ndarray | None = None  # the proposal map behind the last act (learned), for viewers
+    # The proposal map behind the last act (learned), for viewers.
+    last_map: np.ndarray | None = None
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027 - optional
         """A new trial begins: forget what the last one taught (policies with memory)."""
 
     @abstractmethod

@@ -83,7 +83,7 @@ class LearnedPolicy(Policy):
         seg = seen.segmentation
         crop = crop_for(seg.mask, self.cfg.image_size, self.cfg.crop_side)
         grey, mask, cands = preprocess(seg.seg, seg.mask, seen.candidates.all, crop)
-        t = lambda a: torch.from_numpy(a)[None, None].to(
+        t = lambda a: torch.from_numpy(a)[None, None].to(  # noqa: E731
             self.device, memory_format=torch.channels_last)
         x, c, m = t(grey), t(cands), t(mask)
         if self.tta:  # the four flips in one batch, each answer flipped back, then averaged

@@ -16,10 +16,10 @@ import torch
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from flatcell.storage import Store
 from flatcell.db.models import PolicyVersion, TrainingMetric
 from flatcell.errors import InvalidInput
 from flatcell.jobs.service import learned_policy, register_policy_version
+from flatcell.storage import Store
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
 

@@ -1,14 +1,13 @@
 """annotation foundation
 
 Revision ID: 0001
-Revises: 
+Revises:
 Create Date: 2026-12-13
 """
 from __future__ import annotations
 
-from alembic import op
 import sqlalchemy as sa
-
+from alembic import op
 
 revision = '0001'
 down_revision = None
@@ -130,7 +129,7 @@ def upgrade() -> None:
     ]
     keys = ('code', 'material', 'area_density_kg_m2', 'thickness_mm', 'shear_rigidity_n_mm',
             'young_modulus_mpa')
-    op.bulk_insert(fabric_types, [dict(zip(keys, row)) for row in rows])
+    op.bulk_insert(fabric_types, [dict(zip(keys, row, strict=True)) for row in rows])
 
 
 def downgrade() -> None:

@@ -12,7 +12,7 @@ from flatcell.config import Settings
 from flatcell.db.models import Annotation, Image
 from flatcell.db.session import Database
 from tests.backend.test_images_api import upload
-from tests.helpers import fabric_png, running_server, client
+from tests.helpers import client, fabric_png, running_server
 
 
 def seed(c: httpx.Client, n: int) -> list[int]:
@@ -174,7 +174,8 @@ def test_undo_brings_the_image_back(as_role: dict[str, httpx.Client], db: Databa
     assert nxt(demo)["progress"]["labelled"] == 0
     assert label(demo, body["task"]).status_code == 201
     with db.session() as s:
-        kinds = [(a.undone_at is None) for a in s.scalars(select(Annotation).order_by(Annotation.id))]
+        kinds = [(a.undone_at is None)
+                 for a in s.scalars(select(Annotation).order_by(Annotation.id))]
     assert kinds == [False, True]
 
 

@@ -34,7 +34,8 @@ def test_npz_and_coco_exports(as_role: dict[str, httpx.Client]) -> None:
                                   ann["right"]["x"], ann["right"]["y"], 2]
     assert first["attributes"]["source"] == "human" and first["attributes"]["lead_time_s"] == 1.5
     assert coco["categories"][0]["keypoints"] == ["left", "right"]
-    assert {i["id"] for i in coco["images"]} == {made[0][0]["image"]["id"], made[1][0]["image"]["id"]}
+    assert ({i["id"] for i in coco["images"]}
+            == {made[0][0]["image"]["id"], made[1][0]["image"]["id"]})
 
     r = sup.get("/api/export/npz")
     assert r.status_code == 200 and r.headers["content-type"] == "application/zip"

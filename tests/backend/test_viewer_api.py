@@ -18,7 +18,7 @@ from flatcell.db.models import Job, Step, Trial, WorkerRow, utcnow
 from flatcell.db.session import Database
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-from sim.viewer import VISER_PROTOCOL, CellViewer  # noqa: E402
+from sim.viewer import VISER_PROTOCOL, CellViewer
 
 
 @pytest.fixture(scope="module")

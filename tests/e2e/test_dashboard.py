@@ -16,7 +16,7 @@ from playwright.sync_api import Browser, Page, expect
 from backend.main import FRONTEND_DIST
 from flatcell.config import Settings
 from tests.e2e.browser import chromium
-from tests.worker.helpers import start_worker, stop, wait_for
+from tests.worker.helpers import start_worker, stop
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
@@ -77,9 +77,10 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             try:  # a busy 2-core machine: the page tries a failed image again, within seconds
                 expect(after).to_have_attribute("data-loaded", "1", timeout=20_000)
             except AssertionError:
-                raise AssertionError(f"after image not drawn: {after.get_attribute('data-error')!r}")
-            expect(row.locator("td.progress")).to_have_text(re.compile(rf"^[1-{TRIALS - 1}]/{TRIALS}$"),
-                                                            timeout=LIVE_MS)
+                raise AssertionError(
+                    f"after image not drawn: {after.get_attribute('data-error')!r}") from None
+            expect(row.locator("td.progress")).to_have_text(
+                re.compile(rf"^[1-{TRIALS - 1}]/{TRIALS}$"), timeout=LIVE_MS)
             expect(row.locator("td.status")).to_have_text("succeeded", timeout=LIVE_MS)
             expect(row.locator("td.progress")).to_have_text(f"{TRIALS}/{TRIALS}")
             assert page.evaluate("window.__sameDocument") is True, "the page reloaded"
@@ -98,7 +99,8 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             (tmp_path / "viewer.png").write_bytes(png)
             dark, bright = table_and_cloth(png)
             assert dark > 0.2 and bright > 0.03, \
-                f"no cloth on the table ({dark:.2f} dark, {bright:.2f} bright): {tmp_path}/viewer.png"
+                f"no cloth on the table ({dark:.2f} dark, {bright:.2f} bright): " \
+                f"{tmp_path}/viewer.png"
 
             # Replay the shown step in 3-D: the worker's viewer says so, then finishes it.
             button = page.locator("section#trial button.replay").first

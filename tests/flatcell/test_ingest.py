@@ -11,8 +11,8 @@ from flatcell.db.models import Candidate, Image, Side
 from flatcell.db.session import Database
 from flatcell.errors import InvalidInput
 from flatcell.images import read_png
-from flatcell.storage import Store
 from flatcell.ingest import ingest
+from flatcell.storage import Store
 from tests.helpers import encode, fabric_png
 
 
@@ -75,14 +75,13 @@ def test_large_images_are_resized_to_working_resolution(
 
 def test_no_fabric_writes_nothing(db: Database, store: Store, settings: Settings) -> None:
     black = encode(np.zeros((256, 256, 3), np.uint8), ".png")
-    with pytest.raises(InvalidInput, match="no fabric found"):
-        with db.session(write=True) as s:
-            ingest(s, store, black, settings, source="upload", name="black.png")
+    with pytest.raises(InvalidInput, match="no fabric found"), db.session(write=True) as s:
+        ingest(s, store, black, settings, source="upload", name="black.png")
     assert count(db, Image) == 0 and count(db, Candidate) == 0
     assert not store.images.exists() or not any(store.images.rglob("*.png"))
 
 
 def test_unknown_fabric_type(db: Database, store: Store, settings: Settings) -> None:
-    with pytest.raises(InvalidInput, match="unknown fabric type 'V'"):
-        with db.session(write=True) as s:
-            ingest(s, store, fabric_png(3), settings, source="upload", fabric_code="V")
+    with (pytest.raises(InvalidInput, match="unknown fabric type 'V'"),
+          db.session(write=True) as s):
+        ingest(s, store, fabric_png(3), settings, source="upload", fabric_code="V")

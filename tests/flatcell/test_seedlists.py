@@ -42,7 +42,7 @@ def test_create_and_refuse_a_taken_name(db: Database) -> None:
     with db.session(write=True) as s:
         assert create_seed_list(s, "mine-1.v2", [3, 1, 2]).seeds == [3, 1, 2]
     with db.session(write=True) as s:
-        with pytest.raises(Conflict, match="'mine-1.v2' already exists"):
+        with pytest.raises(Conflict, match=r"'mine-1\.v2' already exists"):
             create_seed_list(s, "mine-1.v2", [9])
         with pytest.raises(Conflict, match="'table2' already exists"):
             create_seed_list(s, "table2", [9])

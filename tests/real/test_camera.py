@@ -69,7 +69,8 @@ def test_undistortion_matches_the_calibration(tmp_path: Path, view: BoardView) -
         cal = cam.calibration_for(view.calibration)
     with OpenCVCamera(str(path), crop=CROP, size=256) as cam:
         raw = cam.grab()
-    fixed_px, raw_px = corner_error_px(fixed, cal, view.origin), corner_error_px(raw, cal, view.origin)
+    fixed_px = corner_error_px(fixed, cal, view.origin)
+    raw_px = corner_error_px(raw, cal, view.origin)
     assert fixed_px < 0.5 and raw_px > 3 * fixed_px, (fixed_px, raw_px)
 
 

@@ -108,7 +108,8 @@ def test_intrinsics_from_tilted_views() -> None:
         t = np.array([0.0, 0.0, 0.75]) - R @ middle  # the board's middle on the optical axis
         H = K @ np.column_stack([R[:, 0], R[:, 1], t]) @ to_board
         views.append(cv2.warpPerspective(flat, H, (1280, 960), borderValue=40))
-    est = estimate_intrinsics(views + [np.zeros((960, 1280), np.uint8)], spec)
+    est = estimate_intrinsics([*views, np.zeros((960, 1280), np.uint8)], spec)
     assert est.views == 6 and est.rms_px < 0.5
-    assert est.K[0, 0] == pytest.approx(900, rel=0.01) and est.K[1, 1] == pytest.approx(900, rel=0.01)
+    assert est.K[0, 0] == pytest.approx(900, rel=0.01)
+    assert est.K[1, 1] == pytest.approx(900, rel=0.01)
     assert est.K[0, 2] == pytest.approx(639.5, abs=5) and est.K[1, 2] == pytest.approx(479.5, abs=5)

@@ -28,7 +28,6 @@ from real.cell import RealCell
 from real.charuco import calibrate_table
 from sim.charuco import DEFAULT_BOARD, render_board
 from sim.twin import SimTwin
-from tests.worker.helpers import wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -7,7 +7,7 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from sim.cell import SimCell  # noqa: E402
+from sim.cell import SimCell
 
 
 @pytest.fixture(scope="module")

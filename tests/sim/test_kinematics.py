@@ -42,7 +42,7 @@ def test_ik_reaches_table_points_within_a_millimetre(kin: DualArmKinematics, sid
 
 
 def test_ik_refuses_unreachable_points(kin: DualArmKinematics) -> None:
-    with pytest.raises(IKError, match="left arm cannot reach .* pointing down"):
+    with pytest.raises(IKError, match=r"left arm cannot reach .* pointing down"):
         kin.solve("left", np.array([1.6, 0.0, 0.0]), np.zeros(6))
     with pytest.raises(IKError, match="right arm cannot reach"):
         kin.solve("right", np.array([0.0, 0.0, 2.0]), np.zeros(6))

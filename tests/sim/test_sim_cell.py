@@ -87,7 +87,8 @@ def test_a_pull_across_a_known_buckle_flattens_it_and_stops_at_2_5_n(cell: SimCe
 
 
 def test_the_travel_limit_stops_a_pull_that_never_reaches_the_force() -> None:
-    weak = SimCell("I", operation=OperationConfig(motion=PressPullConfig(target_force_n=1e6, travel_limit_m=0.03)))
+    weak = SimCell("I", operation=OperationConfig(
+        motion=PressPullConfig(target_force_n=1e6, travel_limit_m=0.03)))
     weak.reset(2)
     outcome = weak.execute(Action(left=(100.0, 128.0), right=(156.0, 128.0)))
     assert outcome.stop_reason == "travel" and outcome.travel_m == pytest.approx(0.03, abs=1e-3)

@@ -24,7 +24,8 @@ def test_demo_writes_before_and_after_with_the_points(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr[-2000:]
     report = json.loads(proc.stdout)
     assert report["coverage_after"] > report["coverage_before"]
-    expected = (report["coverage_after"] - report["coverage_before"]) / (1 - report["coverage_before"])
+    before, after = report["coverage_before"], report["coverage_after"]
+    expected = (after - before) / (1 - before)
     assert report["reward"] == pytest.approx(expected, abs=1e-3)  # from rounded coverages
     before = cv2.imread(report["images"][0])
     lx, ly = (int(v) for v in report["left_px"])

@@ -6,7 +6,13 @@ import pytest
 from sqlalchemy import func, select
 
 from flatcell.config import Settings
-from flatcell.db.models import Annotation, AnnotationSource, JobStatus, PolicyVersion, TrainingMetric
+from flatcell.db.models import (
+    Annotation,
+    AnnotationSource,
+    JobStatus,
+    PolicyVersion,
+    TrainingMetric,
+)
 from flatcell.db.session import Database
 from flatcell.errors import InvalidInput
 from flatcell.jobs.service import claim, create_job, get_job

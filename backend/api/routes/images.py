@@ -18,7 +18,13 @@ from backend.api.deps import (
     StoreDep,
     Uploader,
 )
-from backend.api.schemas import CandidatePublic, ImagePublic, ImageWithCandidates, ListOf, UploadedImage
+from backend.api.schemas import (
+    CandidatePublic,
+    ImagePublic,
+    ImageWithCandidates,
+    ListOf,
+    UploadedImage,
+)
 from flatcell.db.models import Image
 from flatcell.errors import InvalidInput, NotFound, TooLarge
 from flatcell.ingest import ingest
@@ -26,7 +32,8 @@ from flatcell.ingest import ingest
 router = APIRouter(prefix="/images", tags=["images"])
 
 
-def image_public(image: Image, cls: type[ImagePublic] = ImagePublic, **extra: object) -> ImagePublic:
+def image_public(image: Image, cls: type[ImagePublic] = ImagePublic,
+                 **extra: object) -> ImagePublic:
     fields = {name: getattr(image, name) for name in ImagePublic.model_fields
               if name != "png_url"}
     return cls.model_validate({**fields, "png_url": f"/api/images/{image.id}/png", **extra})

@@ -14,6 +14,7 @@ from fastapi.sse import EventSourceResponse, ServerSentEvent
 from sqlalchemy import func, select
 
 from backend.api.deps import DatabaseDep, JobClient, ReadSession, StoreDep
+from backend.api.routes.viewer import is_alive, viewer_path
 from backend.api.schemas import (
     JobCreate,
     JobPublic,
@@ -23,7 +24,6 @@ from backend.api.schemas import (
     TrialWithSteps,
     WorkerPublic,
 )
-from backend.api.routes.viewer import is_alive, viewer_path
 from flatcell.db.models import Job, JobStatus, Step, Trial, WorkerRow, utcnow
 from flatcell.errors import NotFound
 from flatcell.jobs import service

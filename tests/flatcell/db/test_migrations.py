@@ -8,10 +8,10 @@ from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import create_engine, inspect, select
 
+from flatcell.config import Settings
 from flatcell.db.migrate import downgrade, upgrade
 from flatcell.db.models import Base, FabricType
 from flatcell.db.session import Database
-from flatcell.config import Settings
 
 TABLES = {"fabric_types", "annotators", "api_keys", "images", "candidates", "annotations",
           "jobs", "job_runs", "workers", "trials", "steps", "seed_lists", "evaluation_rows",

@@ -44,7 +44,7 @@ def test_shapes_and_ranges() -> None:
     x = torch.rand(2, 1, 64, 64)
     c = (torch.rand(2, 1, 64, 64) > 0.95).float()
     g = pn(x, c)
-    assert g.shape == (2, 1, 64, 64) and 0 < float(g.min()) and float(g.max()) < 1
+    assert g.shape == (2, 1, 64, 64) and float(g.min()) > 0 and float(g.max()) < 1
     for fusion in ("attention", "gating"):
         an = ActionNet(widths=(4, 8, 8, 16), image_size=64, fusion=fusion)  # type: ignore[arg-type]
         a = an(x, g, (x > 0.5).float())
@@ -52,7 +52,8 @@ def test_shapes_and_ranges() -> None:
     assert haar_downsample(torch.ones(1, 3, 8, 8)).shape == (1, 12, 4, 4)
     # The LL band of a constant image carries it all; the detail bands are zero.
     bands = haar_downsample(torch.ones(1, 1, 4, 4))
-    assert torch.allclose(bands[0, 0], torch.full((2, 2), 2.0)) and float(bands[0, 1:].abs().sum()) == 0
+    assert torch.allclose(bands[0, 0], torch.full((2, 2), 2.0))
+    assert float(bands[0, 1:].abs().sum()) == 0
 
 
 @torch.no_grad()

@@ -50,7 +50,7 @@ def test_noise_and_a_stray_blob_do_not_count() -> None:
 
 def test_wrinkle_shading_stays_inside_the_mask() -> None:
     img = canvas()
-    yy, xx = np.mgrid[0:100, 0:100]
+    _yy, xx = np.mgrid[0:100, 0:100]
     img[60:160, 60:160] = (170 + 60 * np.sin(xx / 5.0))[..., None].astype(np.uint8)
     assert segment(img).area_px == pytest.approx(10_000, rel=0.01)
 
