@@ -9,7 +9,7 @@ FE_SRC   := $(wildcard frontend/src/*.ts frontend/src/*.css) frontend/index.html
 
 export MUJOCO_GL ?= egl
 
-.PHONY: setup run test test-py test-fe browser postgres migrate build clean
+.PHONY: setup run test test-py test-fe lint browser postgres migrate build clean
 
 setup: $(PY_STAMP) $(FE_BUILD)
 
@@ -57,7 +57,12 @@ test-fe: $(FE_STAMP)
 test-py: setup browser postgres
 	$(BIN)/pytest
 
-test: test-fe test-py
+# ruff and mypy read their settings from pyproject.toml.
+lint: $(PY_STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+test: lint test-fe test-py
 
 clean:
 	rm -rf $(VENV) frontend/node_modules frontend/dist

@@ -16,7 +16,7 @@ from backend.api.caches import KEY_TTL_S, LRU
 from backend.api.routes import (
     admin,
     annotation,
-    annotations,
+    annotations as annotations_routes,
     evaluations,
     export,
     images,
@@ -74,7 +74,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                             status_code=422)
 
     api = APIRouter(prefix="/api")
-    for module in (system, images, annotation, annotations, export, jobs, evaluations,
+    for module in (system, images, annotation, annotations_routes, export, jobs, evaluations,
                    policies, seedlists, admin, viewer):
         api.include_router(module.router)
     app.include_router(api)

@@ -102,7 +102,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     n_images = labellers * rounds * 2 + 10  # two phases, each labels every image at most once
     with tempfile.TemporaryDirectory(prefix="flatcell-bench-") as tmp:
         data = Path(tmp)
-        settings = Settings(data_dir=data, _env_file=None)  # type: ignore[call-arg]
+        settings = Settings(data_dir=data, _env_file=None)
         upgrade(settings.database_url)
         db = Database(settings)
         store = Store(data)

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from flatcell.learning.losses import action_loss, proposal_loss
-from flatcell.learning.networks import ActionNet, ProposalNet
+from flatcell.learning.networks import ActionNet, Fusion, ProposalNet
 from flatcell.perception import perceive
 from flatcell.policies.learned import LearnedPolicy
 from flatcell.policies.shipped import SHIPPED
@@ -35,10 +35,12 @@ def _times_ms(fn: Callable[[], object], reps: int, warmup: int = 3) -> dict[str,
             "p90_ms": round(float(np.percentile(times, 90)), 1)}
 
 
-def _networks(size: int, fusion: str, reps: int) -> dict[str, float]:
-    pn = ProposalNet(width=16).eval().to(memory_format=torch.channels_last)
-    an = ActionNet(image_size=size, fusion=fusion).eval().to(  # type: ignore[arg-type]
-        memory_format=torch.channels_last)
+def _networks(size: int, fusion: Fusion, reps: int) -> dict[str, float]:
+    # Module.to takes memory_format; torch's overloads do not list it.
+    pn = ProposalNet(width=16).eval().to(
+        memory_format=torch.channels_last)  # type: ignore[call-overload]
+    an = ActionNet(image_size=size, fusion=fusion).eval().to(
+        memory_format=torch.channels_last)  # type: ignore[call-overload]
     x = torch.rand(1, 1, size, size).to(memory_format=torch.channels_last)
     c = (torch.rand(1, 1, size, size) > 0.99).float()
     m = (x > 0.3).float()

@@ -25,7 +25,7 @@ from flatcell.jobs import service
 def _fresh(root: Path, name: str) -> Settings:
     data = root / name
     data.mkdir()
-    settings = Settings(data_dir=data, _env_file=None)  # type: ignore[call-arg]
+    settings = Settings(data_dir=data, _env_file=None)
     upgrade(settings.database_url)
     return settings
 
@@ -41,7 +41,7 @@ def _queue(settings: Settings, kind: str, params: list[dict]) -> None:
 def claim_loop(data_dir: str, start_at: float) -> None:
     """Child process: from start_at (epoch s), claim and finish jobs until none is left;
     print latencies and the loop's own start and end (JSON), so start-up is not counted."""
-    settings = Settings(data_dir=Path(data_dir), _env_file=None)  # type: ignore[call-arg]
+    settings = Settings(data_dir=Path(data_dir), _env_file=None)
     db = Database(settings)
     wid = f"bench-{os.getpid()}"
     lat = []

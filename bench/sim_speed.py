@@ -37,8 +37,8 @@ def measure(cell: SimCell, seeds: int) -> dict[str, Any]:
         resets.append(time.perf_counter() - t)
         c = perceive(obs.image, full_area_px=cell.full_area_px).candidates
         rng = np.random.default_rng(seed)
-        action = Action(left=tuple(map(float, c.left[rng.integers(len(c.left))])),
-                        right=tuple(map(float, c.right[rng.integers(len(c.right))])))
+        action = Action.from_array(np.concatenate([c.left[rng.integers(len(c.left))],
+                                                   c.right[rng.integers(len(c.right))]]))
         t = time.perf_counter()
         cell.execute(action)
         ops.append(time.perf_counter() - t)
@@ -62,9 +62,11 @@ def run(quick: bool = False) -> dict[str, Any]:
     naive = SimCell("I", scene=SceneConfig(timestep=0.002),
                     operation=OperationConfig(settle_min_s=1.0, settle_max_s=1.0,
                                               simulate_approach=True))
-    out = {"bench": "sim", "cloth_grid": f"{tuned.scene_config.grid}x{tuned.scene_config.grid}",
-           "self_collision": True, "arms": "two VS-087, IK every control step",
-           "tuned": measure(tuned, seeds), "naive": measure(naive, max(3, seeds // 4))}
+    grid = tuned.scene_config.grid
+    out: dict[str, Any] = {"bench": "sim", "cloth_grid": f"{grid}x{grid}",
+                           "self_collision": True, "arms": "two VS-087, IK every control step",
+                           "tuned": measure(tuned, seeds),
+                           "naive": measure(naive, max(3, seeds // 4))}
     out["speedup_operation_median"] = round(out["naive"]["operation_s"]["median"]
                                             / out["tuned"]["operation_s"]["median"], 2)
     tuned.close()

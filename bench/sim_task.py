@@ -36,8 +36,8 @@ def run(quick: bool = False) -> dict[str, Any]:
             state = cell.save_state()
             rng = np.random.default_rng(10_000 + seed)
             c = seen.candidates
-            action = Action(left=tuple(map(float, c.left[rng.integers(len(c.left))])),
-                            right=tuple(map(float, c.right[rng.integers(len(c.right))])))
+            action = Action.from_array(np.concatenate([c.left[rng.integers(len(c.left))],
+                                                       c.right[rng.integers(len(c.right))]]))
             ok = cell.execute(action).ok
             rand.append(oracle.coverage(cell.observe()) if ok else seen.coverage)
             cell.restore_state(state)

@@ -22,6 +22,7 @@ CLIENT_COUNTS = (0, 1, 5)
 def _client_process(url: str, n: int, ready: Any, stop: Any, out: Any) -> None:
     """n websocket clients; sends back one list of (monotonic time, bytes, cloth updates) each."""
     from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
 
     from sim.viewer import VISER_PROTOCOL
 
@@ -29,8 +30,8 @@ def _client_process(url: str, n: int, ready: Any, stop: Any, out: Any) -> None:
     connected = threading.Barrier(n + 1)
 
     def client(log: list[tuple[float, int, int]]) -> None:
-        with connect(url, subprotocols=[VISER_PROTOCOL], max_size=None, compression=None,
-                     open_timeout=10) as ws:
+        with connect(url, subprotocols=[Subprotocol(VISER_PROTOCOL)], max_size=None,
+                     compression=None, open_timeout=10) as ws:
             connected.wait()
             while not stop.is_set():
                 try:
@@ -83,8 +84,8 @@ def run(quick: bool = False) -> dict[str, Any]:
         seen = perceive(obs.image, full_area_px=cell.full_area_px)
         c = seen.candidates
         rng = np.random.default_rng(seed)
-        action = Action(left=tuple(map(float, c.left[rng.integers(len(c.left))])),
-                        right=tuple(map(float, c.right[rng.integers(len(c.right))])))
+        action = Action.from_array(np.concatenate([c.left[rng.integers(len(c.left))],
+                                                   c.right[rng.integers(len(c.right))]]))
         t0 = time.monotonic()
         if attached:  # what a worker does per operation (worker/episodes.py)
             viewer.show_observation(obs.image)

@@ -4,7 +4,7 @@ ChArUco board lying on the table, written as the cell image's Calibration JSON."
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
 from rich.console import Console
@@ -13,7 +13,7 @@ from rich.markup import escape
 err = Console(stderr=True, soft_wrap=True)
 
 
-def _fail(message: str) -> None:
+def _fail(message: str) -> NoReturn:
     err.print(f"[red]error:[/red] {escape(message)}")
     raise typer.Exit(2)
 
@@ -81,8 +81,12 @@ def calibrate(
             raise ValueError(f"--squares must be whole numbers, got {squares!r}")
         spec = CharucoBoard(int(sx), int(sy), square_mm / 1000, marker_mm / 1000, dictionary,
                             legacy_pattern)
-        xyz = tuple(_numbers(origin, 3, "--origin"))
-        box = None if crop is None else tuple(int(v) for v in _numbers(crop, 4, "--crop"))
+        x0, y0, z0 = _numbers(origin, 3, "--origin")
+        xyz = (x0, y0, z0)
+        box: tuple[int, int, int, int] | None = None
+        if crop is not None:
+            bx, by, bw, bh = (int(v) for v in _numbers(crop, 4, "--crop"))
+            box = (bx, by, bw, bh)
         if size < 0:
             raise ValueError("--size must be ≥ 0")
         intr = Intrinsics.load(intrinsics)
@@ -99,9 +103,9 @@ def calibrate(
             with OpenCVCamera(src, crop=None, exposure=exposure) as cam:
                 frame, source = cam.read_frame(), camera
         result = calibrate_table(frame, spec, intr.K, intr.dist, board_origin_world=xyz,
-                                 table_z=table_z, min_corners=min_corners)  # type: ignore[arg-type]
+                                 table_z=table_z, min_corners=min_corners)
         full = result.calibration
-        cal = cell_calibration(full, box, size or None)  # type: ignore[arg-type]
+        cal = cell_calibration(full, box, size or None)
         cal = replace(cal, metadata={
             **full.metadata, "source": source,
             "reprojection_px": result.reprojection_px,  # in the full frame

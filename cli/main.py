@@ -9,7 +9,7 @@ import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, NoReturn
 
 import typer
 from rich.console import Console
@@ -21,6 +21,8 @@ from flatcell.config import get_settings
 
 if TYPE_CHECKING:
     from sqlalchemy.orm import Session
+
+    from flatcell.db.session import Database
 
 app = typer.Typer(help="flatcell: dual-arm fabric flattening.", no_args_is_help=True)
 db_app = typer.Typer(help="Database migrations.", no_args_is_help=True)
@@ -36,12 +38,12 @@ app.add_typer(seeds_app, name="seeds")
 err = Console(stderr=True, soft_wrap=True)
 
 
-def _fail(message: str) -> None:
+def _fail(message: str) -> NoReturn:
     err.print(f"[red]error:[/red] {escape(message)}")
     raise typer.Exit(2)
 
 
-def _database():  # type: ignore[no-untyped-def]
+def _database() -> Database:
     from flatcell.db.session import Database
 
     return Database(get_settings())
@@ -278,8 +280,8 @@ def sim_demo(
     else:
         rng = np.random.default_rng(seed)
         c = seen.candidates
-        action = Action(left=tuple(map(float, c.left[rng.integers(len(c.left))])),
-                        right=tuple(map(float, c.right[rng.integers(len(c.right))])))
+        action = Action.from_array(np.concatenate([c.left[rng.integers(len(c.left))],
+                                                   c.right[rng.integers(len(c.right))]]))
     out.mkdir(parents=True, exist_ok=True)
     stem = f"seed{seed}-{fabric}-{tier}-{policy}"
     if overview:  # the whole cell, both pads over their points, before the press

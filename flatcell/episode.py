@@ -111,7 +111,7 @@ class Episode:
             self.on_decision(k, obs, seen, action)
             records = self.record_fps is not None and isinstance(cell, Records)
             if records:
-                cell.start_recording(self.record_fps)  # type: ignore[attr-defined, arg-type]
+                cell.start_recording(self.record_fps)  # type: ignore[attr-defined]
             try:
                 outcome = cell.execute(action)
             finally:

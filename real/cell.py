@@ -98,7 +98,7 @@ def load_factory(spec: str) -> Callable[[Settings], DualArm]:
                            "that takes the settings and returns a flatcell.control.DualArm "
                            "(README: a driver for the VS-087)")
     try:
-        return getattr(importlib.import_module(module), name)  # type: ignore[no-any-return]
+        return getattr(importlib.import_module(module), name)
     except (ImportError, AttributeError) as exc:
         raise InvalidInput(f"arm driver {spec!r} cannot be loaded: {exc}") from None
 

@@ -131,7 +131,8 @@ def detect_corners(image: np.ndarray, spec: CharucoBoard,
                             f"need {max(4, min_corners)}{hint}")
     if board.checkCharucoCornersCollinear(ids):
         raise TooFewCorners(f"the {n} ChArUco corners seen lie on one line")
-    obj, img = board.matchImagePoints(corners, ids)
+    # The stubs want a sequence of marker corners; a ChArUco board takes its (N, 1, 2) array.
+    obj, img = board.matchImagePoints(corners, ids)  # type: ignore[call-overload]
     return obj.reshape(-1, 3).astype(float), img.reshape(-1, 2).astype(float)
 
 
@@ -232,5 +233,6 @@ def estimate_intrinsics(images: list[np.ndarray], spec: CharucoBoard,
     if len(objs) < 3:
         raise CalibrationError(f"the board was found in {len(objs)} of {len(images)} views, "
                                "need at least 3")
+    assert size is not None  # set by the first view
     rms, K, dist, _, _ = cv2.calibrateCamera(objs, imgs, size, None, None)
     return Intrinsics(K=K, dist=dist.reshape(-1), rms_px=float(rms), views=len(objs))

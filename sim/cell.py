@@ -156,8 +156,8 @@ class SimCell(Cell):
     def snapshot(self) -> bytes:
         """The integration state and the arms' joints (the IK's warm start), as .npz bytes."""
         buf = io.BytesIO()
-        np.savez(buf, state=self.save_state(), fabric=self.fabric.code,
-                 **{f"q_{side}": self.arms.q[side] for side in SIDES})
+        qs: dict[str, Any] = {f"q_{side}": self.arms.q[side] for side in SIDES}
+        np.savez(buf, state=self.save_state(), fabric=self.fabric.code, **qs)
         return buf.getvalue()
 
     def restore(self, snapshot: bytes) -> None:

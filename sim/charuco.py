@@ -78,4 +78,5 @@ def render_board(spec: CharucoBoard = DEFAULT_BOARD, *,
     cam = model.camera("top").id
     cal = Calibration.from_mujoco_camera(data.cam_xpos[cam], data.cam_xmat[cam], CAMERA_FOVY_DEG,
                                          size, size)
-    return BoardView(image=image, calibration=cal, origin=tuple(float(v) for v in origin))
+    x0, y0, z0 = (float(v) for v in origin)
+    return BoardView(image=image, calibration=cal, origin=(x0, y0, z0))

@@ -78,8 +78,8 @@ class Oracle:
                 continue
             used_l[i] = used_l.get(i, 0) + 1
             used_r[j] = used_r.get(j, 0) + 1
-            out.append((float(slack[i, j]), Action(left=tuple(map(float, cands.left[i])),
-                                                   right=tuple(map(float, cands.right[j])))))
+            out.append((float(slack[i, j]), Action.from_array(
+                np.concatenate([cands.left[i], cands.right[j]]))))
             if len(out) == self.top_k:
                 break
         return out

@@ -78,14 +78,16 @@ def save_frames(path: Path, frames: list[Frame], **meta: Any) -> None:
         raise ValueError("a replay needs at least one frame")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npz")
+    qs: dict[str, Any] = {f"q_{s}": np.stack([f.q[s] for f in frames]) for s in ARMS}
+    extra: dict[str, Any] = {k: np.asarray(v) for k, v in meta.items()}
     np.savez_compressed(
         tmp, version=REPLAY_VERSION, t=np.array([f.t for f in frames]),
         cloth=np.stack([f.cloth for f in frames]),
-        **{f"q_{s}": np.stack([f.q[s] for f in frames]) for s in ARMS},
+        **qs,
         pads=np.stack([f.pads for f in frames]),
         force=np.array([f.force_n for f in frames], np.float32),
         phase=np.array([f.phase for f in frames]),
-        **{k: np.asarray(v) for k, v in meta.items()})
+        **extra)
     tmp.replace(path)
 
 

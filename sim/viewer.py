@@ -361,7 +361,7 @@ class CellViewer:
         self.force_line.visible = pulling
         self.force_label.visible = pulling
         frac = float(np.clip(frame.force_n / TARGET_FORCE_N, 0.0, 1.0))
-        self.gui_force.value = 100.0 * frac
+        self.gui_force.value = 100.0 * frac  # type: ignore[misc]  # viser: it has a setter
         self.gui_phase.content = f"Phase: {frame.phase} · F_int {frame.force_n:.2f} N"
         if not pulling:
             return

@@ -43,4 +43,4 @@ def make_viewer(kind: str, **kwargs: Any) -> Viewer | None:
     if kind not in VIEWERS:
         return None
     module, _, cls = VIEWERS[kind].partition(":")
-    return getattr(importlib.import_module(module), cls)(**kwargs)  # type: ignore[no-any-return]
+    return getattr(importlib.import_module(module), cls)(**kwargs)

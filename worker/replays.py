@@ -30,7 +30,7 @@ def replay_clips(db: Database, settings: Settings, trial_id: int,
         steps = list(s.scalars(q.order_by(Step.index)))
         return [(settings.data_dir / st.replay_file, f"trial {trial_id} step {st.index}",
                  None if st.action_table_m is None else np.array(st.action_table_m))
-                for st in steps]
+                for st in steps if st.replay_file is not None]
 
 
 class ReplayWatcher:

@@ -65,7 +65,7 @@ def resolve_key_cached(app: FastAPI, key: str) -> Annotator | None:
         with app.state.db.session() as session:
             return resolve_key(session, key)
 
-    return app.state.key_cache.get_or_load(hash_key(key), load)  # type: ignore[no-any-return]
+    return app.state.key_cache.get_or_load(hash_key(key), load)
 
 
 def _resolve(request: Request, key: str) -> Annotator | None:

@@ -5,8 +5,9 @@ from __future__ import annotations
 import datetime as dt
 import secrets
 from dataclasses import dataclass
+from typing import Any, cast
 
-from sqlalchemy import and_, func, or_, select, update
+from sqlalchemy import CursorResult, and_, func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -76,13 +77,13 @@ def next_image(
         if image_id is None:
             return None
         # Conditional update: on PostgreSQL two annotators may pick the same row; one wins.
-        claimed = session.execute(
+        claimed = cast("CursorResult[Any]", session.execute(
             update(Image)
             .where(Image.id == image_id, _lease_free_or_mine(annotator, now))
             .values(lease_token=secrets.token_hex(16), leased_by=annotator.id,
                     lease_started_at=now, lease_expires_at=expires)
             .execution_options(synchronize_session=False)
-        )
+        ))
         if claimed.rowcount == 1:
             image = session.get(Image, image_id, populate_existing=True)
             assert image is not None

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, TypedDict, cast
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -11,6 +11,7 @@ from flatcell.policies import BUILTIN
 
 FabricCode = Literal["I", "II", "III", "IV"]
 Tier = Literal["buckles", "corner"]
+Source = Literal["human", "oracle"]
 
 
 class _Params(BaseModel):
@@ -26,7 +27,16 @@ LEARNED_OPTIONS: dict[str, tuple[str, ...]] = {"decision": ("an", "pn"),
                                                "tta": ("true", "false")}
 
 
-def parse_learned(name: str) -> tuple[str, dict[str, str | bool]]:
+class LearnedOptions(TypedDict, total=False):
+    """The decision options a learned policy's name may set (LearnedPolicy's keywords)."""
+
+    decision: Literal["an", "pn"]
+    snap: bool
+    avoid_repeats: bool
+    tta: bool
+
+
+def parse_learned(name: str) -> tuple[str, LearnedOptions]:
     """learned/NAME@V[?key=value&...] → (learned/NAME@V, options); ValueError naming the fault."""
     base, _, query = name.partition("?")
     options: dict[str, str | bool] = {}
@@ -39,7 +49,7 @@ def parse_learned(name: str) -> tuple[str, dict[str, str | bool]]:
             raise ValueError(
                 f"{key}={value!r} in {name!r}: choose from {list(LEARNED_OPTIONS[key])}")
         options[key] = value if key == "decision" else value == "true"
-    return base, options
+    return base, cast(LearnedOptions, options)  # keys and values checked above
 
 
 def _known_policy(name: str) -> str:
@@ -107,7 +117,8 @@ class EvaluateParams(_Params):
     """The paper's protocol: every policy on the same stored seeds, per fabric type."""
 
     policies: list[str] = Field(min_length=1, max_length=16)
-    fabrics: list[FabricCode] = Field(default_factory=lambda: ["I"], min_length=1)
+    fabrics: list[FabricCode] = Field(default_factory=lambda: list[FabricCode](["I"]),
+                                      min_length=1)
     tier: Tier = "buckles"
     seed_list: str = "table2"
     seeds: int | None = Field(None, ge=1, le=10_000, description="use only the first N seeds")
@@ -136,8 +147,8 @@ class TrainParams(_Params):
     """Imitation learning of PN then AN from labelled images; registers a policy version."""
 
     name: str = Field("pa", min_length=1, max_length=48, pattern=r"^[A-Za-z0-9_-]+$")
-    sources: list[Literal["human", "oracle"]] = Field(default_factory=lambda: ["human", "oracle"],
-                                                      min_length=1)
+    sources: list[Source] = Field(default_factory=lambda: list[Source](["human", "oracle"]),
+                                  min_length=1)
     image_size: int = Field(64, ge=32, le=512)
     crop_side: int | None = Field(160, ge=32, le=2048,
                                   description="the networks see a crop of at least this many "

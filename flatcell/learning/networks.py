@@ -23,6 +23,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+Fusion = Literal["attention", "gating"]
+
 
 def double_conv(c_in: int, c_out: int) -> nn.Sequential:
     return nn.Sequential(
@@ -126,7 +128,7 @@ class GatingFusion(nn.Module):
 
 class ActionNet(nn.Module):
     def __init__(self, in_channels: int = 2, widths: tuple[int, ...] = (32, 64, 128, 256),
-                 image_size: int = 256, fusion: Literal["attention", "gating"] = "attention",
+                 image_size: int = 256, fusion: Fusion = "attention",
                  kv_side: int = 16) -> None:
         super().__init__()
         self.stages = nn.ModuleList()

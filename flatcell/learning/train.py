@@ -20,7 +20,7 @@ import torch
 
 from flatcell.learning.data import Arrays, flip_batch
 from flatcell.learning.losses import ProjectionWeights, action_loss, proposal_loss
-from flatcell.learning.networks import ActionNet, ProposalNet
+from flatcell.learning.networks import ActionNet, Fusion, ProposalNet
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,7 @@ class TrainConfig:
     min_grasp_radius: int = 1  # the PN's target discs are at least this wide, in network px
     pn_width: int = 16
     an_widths: tuple[int, ...] = (32, 64, 128, 256)
-    fusion: str = "attention"
+    fusion: Fusion = "attention"
     pn_epochs: int = 200
     an_epochs: int = 150
     proj_from_epoch: int = 31  # the projection loss joins the MSE from this epoch on
@@ -132,16 +132,18 @@ def train_an(train: Arrays, val: Arrays, pn: ProposalNet, cfg: TrainConfig,
     tr["grasp"] = proposals(pn, train, cfg.device)  # AN learns from PN's maps, PN frozen
     va["grasp"] = proposals(pn, val, cfg.device)
     net = ActionNet(in_channels=2, widths=cfg.an_widths, image_size=cfg.image_size,
-                    fusion=cfg.fusion).to(cfg.device)  # type: ignore[arg-type]
+                    fusion=cfg.fusion).to(cfg.device)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.an_lr)
     weights = ProjectionWeights(**cfg.weights)
     curve: Curve = {"train_loss": [], "val_loss": [], "val_mse": [], "val_outside": []}
     for epoch in range(1, cfg.an_epochs + 1):
         use_proj = cfg.use_projection and epoch >= cfg.proj_from_epoch
-        train_loss = _fit_epoch(
-            net, opt, tr, cfg.an_batch, rng, gen, cfg.augment,
-            lambda b, p=use_proj: action_loss(net(b["seg"], b["grasp"], b["mask"]), b["points"],
-                                              use_projection=p, w=weights))
+
+        def loss_of(b: dict[str, torch.Tensor], p: bool = use_proj) -> torch.Tensor:
+            return action_loss(net(b["seg"], b["grasp"], b["mask"]), b["points"],
+                               use_projection=p, w=weights)
+
+        train_loss = _fit_epoch(net, opt, tr, cfg.an_batch, rng, gen, cfg.augment, loss_of)
         with torch.no_grad():
             pred = net(va["seg"], va["grasp"], va["mask"])
             curve["val_loss"].append(float(action_loss(pred, va["points"],
@@ -200,7 +202,7 @@ def load_checkpoint(path: Path, device: str = "cpu") -> Checkpoint:
                          "device": device})
     pn = ProposalNet(in_channels=1, width=cfg.pn_width)
     an = ActionNet(in_channels=2, widths=cfg.an_widths, image_size=cfg.image_size,
-                   fusion=cfg.fusion)  # type: ignore[arg-type]
+                   fusion=cfg.fusion)
     pn.load_state_dict(blob["pn"])
     an.load_state_dict(blob["an"])
     return Checkpoint(pn.eval().to(device), an.eval().to(device), cfg, blob.get("policy", {}))

@@ -69,8 +69,9 @@ class LearnedPolicy(Policy):
         self.tta = own.get("tta", False) if tta is None else tta
         self.min_gain = min_gain
         self.repeat_px = repeat_px
-        self.pn = self.pn.to(memory_format=torch.channels_last)
-        self.an = self.an.to(memory_format=torch.channels_last)
+        # Module.to takes memory_format; torch's overloads do not list it.
+        self.pn = self.pn.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+        self.an = self.an.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.reset()
 
     def reset(self) -> None:
@@ -86,8 +87,8 @@ class LearnedPolicy(Policy):
         t = lambda a: torch.from_numpy(a)[None, None].to(  # noqa: E731
             self.device, memory_format=torch.channels_last)
         x, c, m = t(grey), t(cands), t(mask)
+        h, v = TTA_FLIPS
         if self.tta:  # the four flips in one batch, each answer flipped back, then averaged
-            h, v = TTA_FLIPS
             x, c, m = (flip_images(z.expand(4, -1, -1, -1), h, v) for z in (x, c, m))
         grasp = self.pn(x, c)
         a_px = None

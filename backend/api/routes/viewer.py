@@ -20,6 +20,7 @@ from fastapi import APIRouter, Depends, HTTPException, Request, Response, WebSoc
 from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import func, select
 from starlette.websockets import WebSocketDisconnect
+from websockets.typing import Subprotocol
 
 from backend.api.deps import DatabaseDep, Supervisor, resolve_key_cached
 from backend.api.schemas import ReplayAccepted, ReplayRequest
@@ -152,7 +153,7 @@ async def viewer_ws(websocket: WebSocket, worker_id: str, path: str = "") -> Non
         await websocket.close(code=status.WS_1008_POLICY_VIOLATION)
         return
     url = "ws" + base.removeprefix("http") + "/" + path
-    protocols = [p.strip() for p in
+    protocols = [Subprotocol(p.strip()) for p in
                  websocket.headers.get("sec-websocket-protocol", "").split(",") if p.strip()]
     try:
         upstream = await websockets.connect(url, subprotocols=protocols or None, max_size=None,
