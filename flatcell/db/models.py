@@ -239,6 +239,12 @@ class Job(Base):
     worker_id: Mapped[str | None] = mapped_column(String(96))
     lease_expires_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
     result: Mapped[dict | None] = mapped_column(JSON)
+    # Sharding: a trial-running job with many trials is split into child jobs (shards) that
+    # any worker claims; the parent is never claimed itself and finishes with its last shard.
+    parent_id: Mapped[int | None] = mapped_column(
+        ForeignKey("jobs.id", ondelete="CASCADE"), index=True)
+    shard_range: Mapped[list | None] = mapped_column(JSON)  # [first, end) of the trial indices
+    shards: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
 
 
 class JobRun(Base):
