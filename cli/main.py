@@ -17,6 +17,7 @@ from rich.markup import escape
 from rich.progress import track
 
 from cli.calibrate import calibrate
+from cli.disk import db_backup, gc
 from flatcell.config import get_settings
 
 if TYPE_CHECKING:
@@ -25,7 +26,7 @@ if TYPE_CHECKING:
     from flatcell.db.session import Database
 
 app = typer.Typer(help="flatcell: dual-arm fabric flattening.", no_args_is_help=True)
-db_app = typer.Typer(help="Database migrations.", no_args_is_help=True)
+db_app = typer.Typer(help="Database migrations and backups.", no_args_is_help=True)
 keys_app = typer.Typer(help="API keys and annotators.", no_args_is_help=True)
 app.add_typer(db_app, name="db")
 app.add_typer(keys_app, name="keys")
@@ -313,6 +314,8 @@ def sim_demo(
 def worker_cmd(
     once: Annotated[bool, typer.Option(help="exit when the queue is empty")] = False,
     lease_s: Annotated[float, typer.Option(help="job lease, renewed by heartbeat")] = 10.0,
+    kinds: Annotated[str, typer.Option(
+        help="only these job kinds, comma-separated (e.g. train on a GPU machine)")] = "",
 ) -> None:
     """Claim and run jobs until stopped (Ctrl-C finishes nothing half-way: the lease lapses)."""
     import logging
@@ -324,7 +327,11 @@ def worker_cmd(
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    w = Worker(get_settings(), lease_s=lease_s)
+    only = tuple(k.strip() for k in kinds.split(",") if k.strip()) or None
+    try:
+        w = Worker(get_settings(), lease_s=lease_s, kinds=only)
+    except ValueError as exc:
+        _fail(str(exc))
     err.print(f"worker {w.id} on {get_settings().database_url}")
     try:
         w.run(stop=stop, exit_when_idle=once)
@@ -664,6 +671,8 @@ def bench(
 
 
 app.command("calibrate")(calibrate)
+app.command("gc")(gc)
+db_app.command("backup")(db_backup)
 
 if __name__ == "__main__":
     app()

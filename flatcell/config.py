@@ -31,6 +31,13 @@ class Settings(BaseSettings):
     # Replay records: cloth vertices and arm joints per step at this many frames per sim second.
     replay_fps: float = Field(10.0, gt=0, le=100)
 
+    # Disk and data (flatcell/gc.py, flatcell/usage.py): replay records and step snapshots of
+    # finished trials older than retention_days go, by `flatcell gc` or, every gc_interval_s
+    # (0: never), in the API process; GET /api/stats caches its disk walk for stats_cache_s.
+    retention_days: float = Field(30.0, ge=0, le=36500)
+    gc_interval_s: float = Field(0.0, ge=0)
+    stats_cache_s: float = Field(60.0, ge=0, le=86400)
+
     # The worker's cell: the simulated one, or a real one (an OpenCV camera, a dual-arm driver
     # behind flatcell.control.DualArm given as "module:factory", the `flatcell calibrate` file).
     cell: Literal["sim", "real"] = "sim"
@@ -40,6 +47,10 @@ class Settings(BaseSettings):
     real_calibration: Path | None = None
     real_arms: str = ""
     real_settle_s: float = Field(1.0, ge=0, le=30)  # the cloth's settling wait after a pull
+
+    # Sharding: flatten, collect and evaluate jobs with more trials than this are split into
+    # shards of this many trials, which any worker claims (0: never split).
+    shard_trials: int = Field(10, ge=0, le=100_000)
 
     # Vision (paper §3.2.1): working resolution, candidate grid, centre band.
     image_size: int = Field(256, ge=32, le=2048)
@@ -55,6 +66,12 @@ class Settings(BaseSettings):
     max_upload_bytes: int = Field(20 * 1024 * 1024, ge=1024)
     max_image_pixels: int = Field(40_000_000, ge=1024)
     min_image_side: int = Field(32, ge=8)
+
+    # Quotas per job created through the API (the CLI, run by the operator, has none): images
+    # of a generate or label-oracle job; trials of flatten and collect, and policies × fabrics ×
+    # seeds of evaluate. A bigger job is refused with a 422 that names the limit.
+    max_job_images: int = Field(10_000, ge=1)
+    max_job_trials: int = Field(5_000, ge=1)
 
     # Annotation.
     labels_per_image: int = Field(1, ge=1, le=20)

@@ -106,7 +106,8 @@ def test_db_upgrade_creates_the_database_and_a_second_run_changes_nothing(tmp_pa
     first = sqlite_dump(fresh)
     head = ScriptDirectory.from_config(alembic_config(fresh.database_url)).get_current_head()
     assert f"INSERT INTO \"alembic_version\" VALUES('{head}');" in first
-    assert any(line.startswith("CREATE TABLE jobs (") for line in first)
+    # (a table that a migration altered in batch mode is re-created with its name quoted)
+    assert any(line.startswith(("CREATE TABLE jobs (", 'CREATE TABLE "jobs" (')) for line in first)
     run(fresh, "db", "upgrade")
     assert sqlite_dump(fresh) == first
 

@@ -27,7 +27,7 @@ from flatcell.jobs import service
 from flatcell.storage import Store
 from worker.cells import make_cell, make_viewer
 from worker.context import Cancelled, JobContext, LeaseLost
-from worker.kinds import RUNNERS
+from worker.kinds import RUNNERS, finalize_sharded
 from worker.replays import ReplayWatcher
 
 log = logging.getLogger("flatcell.worker")
@@ -36,12 +36,17 @@ POLL_S = 0.25
 
 class Worker:
     def __init__(self, settings: Settings, *, worker_id: str | None = None,
-                 lease_s: float = 10.0, idle_sleep_s: float = 0.2) -> None:
+                 lease_s: float = 10.0, idle_sleep_s: float = 0.2,
+                 kinds: tuple[str, ...] | None = None) -> None:
         self.settings = settings
         self.db = Database(settings)
         self.store = Store(settings.data_dir)
         self.id = worker_id or f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
         self.lease_s = lease_s
+        unknown = sorted(set(kinds or ()) - set(RUNNERS))
+        if unknown:
+            raise ValueError(f"unknown job kinds {unknown}; choose from {sorted(RUNNERS)}")
+        self.kinds = kinds  # None: every kind (a GPU machine might take only train)
         self.idle_sleep_s = idle_sleep_s
         self._cell: Cell | None = None
         self.viewer: Viewer | None = None
@@ -98,7 +103,7 @@ class Worker:
                     self._register(None)
                     last_beat = time.monotonic()
                 with self.db.session(write=True) as s:
-                    job = service.claim(s, self.id, lease_s=self.lease_s)
+                    job = service.claim(s, self.id, lease_s=self.lease_s, kinds=self.kinds)
                     job_id = job.id if job else None
                 if job_id is None:
                     if exit_when_idle:
@@ -180,7 +185,8 @@ class Worker:
             done.set()
             beat.join(timeout=5)
         with self.db.session(write=True) as s:
-            service.finish(s, job_id, self.id, status, error=error, result=result)
+            if service.finish(s, job_id, self.id, status, error=error, result=result):
+                service.finish_parent(s, job_id, finalize_sharded)
         self._register(None)
         ctx.view("show_status", job_id=None)
         log.info("job %s %s", job_id, status.value)

@@ -171,6 +171,9 @@ class JobPublic(ORM):
     started_at: UTCDatetime | None
     finished_at: UTCDatetime | None
     result: dict | None
+    shards: int = 0  # > 0: run as this many shards (child jobs) by any workers
+    parent_id: int | None = None  # a shard: the job it is part of
+    shard_range: list[int] | None = None  # a shard: [first, end) of the job's trial indices
 
 
 class StepPublic(ORM):

@@ -3,6 +3,12 @@
 Claiming selects with FOR UPDATE SKIP LOCKED, which PostgreSQL honours and SQLite ignores: on
 SQLite the write transaction's BEGIN IMMEDIATE already serialises claimers. A lease that is not
 renewed expires, and the next claimer takes the job over (it resumes from its stored steps).
+
+Jobs belong to the annotator whose key created them (``created_by``). A client sees and cancels
+only its own jobs: another client's job reads as "does not exist" (404, the same as a missing
+one, so job ids reveal nothing). Supervisors, admins and the operator's CLI (no user) see and
+cancel every job; only they may queue above normal priority (0). Idempotency-Keys are scoped
+per creator: the same key string from two clients names two jobs.
 """
 
 from __future__ import annotations
@@ -10,8 +16,9 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import json
+from collections.abc import Callable
 
-from sqlalchemy import func, or_, select, update
+from sqlalchemy import ColumnElement, func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -21,16 +28,54 @@ from flatcell.db.models import (
     JobRun,
     JobStatus,
     PolicyVersion,
+    Role,
     SeedList,
     TrainingMetric,
+    Trial,
     utcnow,
 )
-from flatcell.errors import Conflict, InvalidInput, NotFound
+from flatcell.errors import Conflict, Forbidden, InvalidInput, NotFound
 from flatcell.jobs.params import LEARNED_PREFIX, parse_learned, validate_params
 
 
 def request_hash(kind: str, params: dict) -> str:
     return hashlib.sha256(json.dumps([kind, params], sort_keys=True).encode()).hexdigest()
+
+
+SEES_ALL_JOBS = (Role.supervisor, Role.admin)
+NORMAL_PRIORITY = 0
+
+
+def sees_all_jobs(user: Annotator | None) -> bool:
+    """Supervisors, admins and the operator (no user: the CLI, the worker) see every job."""
+    return user is None or user.role in SEES_ALL_JOBS
+
+
+def visible_to(user: Annotator | None) -> list[ColumnElement[bool]]:
+    """WHERE clauses that keep a query on Job to the jobs `user` may see."""
+    if user is None or user.role in SEES_ALL_JOBS:
+        return []
+    return [Job.created_by == user.id]
+
+
+def check_quota(kind: str, clean: dict, total: int, *, max_images: int | None,
+                max_trials: int | None) -> None:
+    """InvalidInput (422) naming the limit when a job asks for more than one job may."""
+    if kind in ("generate", "label-oracle"):
+        if max_images is not None and total > max_images:
+            raise InvalidInput(
+                f"count {total} is over the limit of {max_images} images per job "
+                f"(FLATCELL_MAX_JOB_IMAGES): queue several jobs of at most {max_images}, "
+                "or ask the operator to raise the limit")
+    elif kind in ("flatten", "collect", "evaluate") and max_trials is not None \
+            and total > max_trials:
+        asked = (f"{len(clean['policies'])} policies × {len(clean['fabrics'])} fabrics × "
+                 f"{total // (len(clean['policies']) * len(clean['fabrics']))} seeds = "
+                 f"{total} trials" if kind == "evaluate" else f"trials {total}")
+        raise InvalidInput(
+            f"{asked} is over the limit of {max_trials} trials per job "
+            f"(FLATCELL_MAX_JOB_TRIALS): queue several smaller jobs, or ask the operator to "
+            "raise the limit")
 
 
 def total_units(kind: str, params: dict) -> int:
@@ -44,10 +89,26 @@ def total_units(kind: str, params: dict) -> int:
     return int(params["trials"])
 
 
+SHARDABLE = ("flatten", "collect", "evaluate")
+
+
 def create_job(session: Session, kind: str, params: dict, *, created_by: Annotator | None,
-               idempotency_key: str | None = None, priority: int = 0) -> tuple[Job, bool]:
-    """Validate and queue a job. The same Idempotency-Key and body give the same job back."""
+               idempotency_key: str | None = None, priority: int = 0,
+               shard_trials: int = 0, max_images: int | None = None,
+               max_trials: int | None = None) -> tuple[Job, bool]:
+    """Validate and queue a job. The same Idempotency-Key and body from the same creator give
+    the same job back. Priorities above normal need a supervisor or admin (Forbidden); jobs
+    bigger than ``max_images`` / ``max_trials`` are refused (InvalidInput naming the limit).
+
+    A flatten, collect or evaluate job of more than ``shard_trials`` trials is queued as
+    shards of that many trials (child jobs any worker claims); the parent is never claimed and
+    finishes with its last shard (`finish_parent`)."""
     clean = validate_params(kind, params)
+    if priority > NORMAL_PRIORITY and not sees_all_jobs(created_by):
+        assert created_by is not None
+        raise Forbidden(f"priority {priority} is above normal ({NORMAL_PRIORITY}) and needs a "
+                        f"supervisor or admin key; yours is a {created_by.role.value} key")
+    owner = created_by.id if created_by else None
     for name in [clean.get("policy"), *clean.get("policies", [])]:
         if name and name.startswith(LEARNED_PREFIX) and learned_policy(session, name) is None:
             raise InvalidInput(f"unknown policy {name!r}: no trained checkpoint of that name "
@@ -59,41 +120,82 @@ def create_job(session: Session, kind: str, params: dict, *, created_by: Annotat
     if idempotency_key is not None:
         if not 1 <= len(idempotency_key) <= 128:
             raise InvalidInput("Idempotency-Key must be 1 to 128 characters")
-        existing = session.scalar(select(Job).where(Job.idempotency_key == idempotency_key))
+        existing = _by_key(session, owner, idempotency_key)
         if existing is not None:
             if existing.request_hash != digest:
                 raise InvalidInput("this Idempotency-Key was used for a different job body; "
                                    "use a new key for a new job")
             return existing, False
+    total = total_units(kind, clean)
+    if kind == "evaluate":
+        seeds = session.get(SeedList, clean["seed_list"])
+        n = len(seeds.seeds) if seeds is not None else 0
+        total = len(clean["policies"]) * len(clean["fabrics"]) * min(clean["seeds"] or n, n)
+    check_quota(kind, clean, total, max_images=max_images, max_trials=max_trials)
     job = Job(kind=kind, params=clean, request_hash=digest, idempotency_key=idempotency_key,
-              created_by=created_by.id if created_by else None, priority=priority,
-              progress_total=total_units(kind, clean), status=JobStatus.queued)
+              created_by=owner, priority=priority, progress_total=total, status=JobStatus.queued)
     try:
         with session.begin_nested():
             session.add(job)
             session.flush()
+            _shard(session, job, shard_trials)
     except IntegrityError:  # a concurrent request with the same key won
-        existing = session.scalar(select(Job).where(Job.idempotency_key == idempotency_key))
+        existing = _by_key(session, owner, idempotency_key) if idempotency_key else None
         if existing is None or existing.request_hash != digest:
             raise
         return existing, False
     return job, True
 
 
-def get_job(session: Session, job_id: int) -> Job:
+def _shard(session: Session, job: Job, size: int) -> None:
+    n = job.progress_total
+    if job.kind not in SHARDABLE or size <= 0 or n <= size:
+        return
+    ranges = [(a, min(a + size, n)) for a in range(0, n, size)]
+    job.shards = len(ranges)
+    session.add_all(Job(kind=job.kind, params=job.params, request_hash=job.request_hash,
+                        created_by=job.created_by, priority=job.priority, progress_total=b - a,
+                        status=JobStatus.queued, parent_id=job.id, shard_range=[a, b])
+                    for a, b in ranges)
+    session.flush()
+
+
+def finished_trials(session: Session, job_id: int) -> int:
+    return int(session.scalar(select(func.count(Trial.id)).where(
+        Trial.job_id == job_id, Trial.status != "running")) or 0)
+
+
+def _by_key(session: Session, owner: int | None, key: str) -> Job | None:
+    """The creator's job under this Idempotency-Key (== None compiles to IS NULL)."""
+    return session.scalar(select(Job).where(Job.created_by == owner,
+                                            Job.idempotency_key == key))
+
+
+def get_job(session: Session, job_id: int, user: Annotator | None = None) -> Job:
+    """The job, if `user` may see it (None: the operator, who sees all); else NotFound."""
     job = session.get(Job, job_id)
-    if job is None:
+    if job is None or not (sees_all_jobs(user) or (user and job.created_by == user.id)):
         raise NotFound(f"job {job_id} does not exist")
     return job
 
 
-def cancel_job(session: Session, job_id: int) -> Job:
-    """Queued jobs cancel at once; running ones at their worker's next check (under 1 s)."""
-    job = get_job(session, job_id)
+def cancel_job(session: Session, job_id: int, user: Annotator | None = None) -> Job:
+    """Queued jobs cancel at once; running ones at their worker's next check (under 1 s).
+    A client cancels only its own jobs (another's is NotFound)."""
+    job = get_job(session, job_id, user)
     if job.status.finished:
         raise Conflict(f"job {job_id} already {job.status.value}")
     job.cancel_requested = True
-    if job.status == JobStatus.queued:
+    if job.shards:  # every shard; the parent ends with the last one
+        for child in session.scalars(select(Job).where(Job.parent_id == job.id)):
+            if not child.status.finished:
+                child.cancel_requested = True
+                if child.status == JobStatus.queued:
+                    child.status = JobStatus.cancelled
+                    child.finished_at = utcnow()
+        session.flush()
+        finish_parent(session, job.id)
+    elif job.status == JobStatus.queued:
         job.status = JobStatus.cancelled
         job.finished_at = utcnow()
     return job
@@ -107,7 +209,7 @@ def claim(session: Session, worker_id: str, *, lease_s: float,
         select(Job)
         .where(or_(Job.status == JobStatus.queued,
                    (Job.status == JobStatus.running) & (Job.lease_expires_at < now)),
-               Job.cancel_requested.is_(False))
+               Job.cancel_requested.is_(False), Job.shards == 0)
         .order_by(Job.priority.desc(), Job.id)
         .limit(1)
         .with_for_update(skip_locked=True)
@@ -128,6 +230,9 @@ def claim(session: Session, worker_id: str, *, lease_s: float,
     job.attempts += 1
     job.started_at = job.started_at or now
     session.add(JobRun(job_id=job.id, worker_id=worker_id, started_at=now))
+    if job.parent_id is not None:
+        session.execute(update(Job).where(Job.id == job.parent_id, Job.status == JobStatus.queued)
+                        .values(status=JobStatus.running, started_at=now))
     session.flush()
     return job
 
@@ -159,6 +264,36 @@ def finish(session: Session, job_id: int, worker_id: str, status: JobStatus, *,
                                          JobRun.ended_at.is_(None))
                     .values(ended_at=now, outcome=status.value))
     return True
+
+
+def finish_parent(session: Session, job_id: int,
+                  finalize: Callable[[Session, Job], dict] | None = None) -> Job | None:
+    """If ``job_id`` (a shard, or the parent) leaves its parent with every shard finished,
+    finish the parent: failed if a shard failed, cancelled if one was, else succeeded with
+    ``finalize``'s result. The parent row is locked first, so the last shard to finish does it
+    exactly once, on PostgreSQL as on SQLite."""
+    job = session.get(Job, job_id)
+    parent_id = job.parent_id if job is not None and job.parent_id is not None else job_id
+    parent = session.scalar(select(Job).where(Job.id == parent_id).with_for_update())
+    if parent is None or not parent.shards or parent.status.finished:
+        return None
+    children = list(session.scalars(select(Job).where(Job.parent_id == parent.id)
+                                    .order_by(Job.id)))
+    if any(not c.status.finished for c in children):
+        return None
+    failed = [c for c in children if c.status == JobStatus.failed]
+    if failed:
+        parent.status = JobStatus.failed
+        parent.error = "; ".join(f"shard {c.shard_range}: {(c.error or '')[:300]}"
+                                 for c in failed)[:4000]
+    elif any(c.status == JobStatus.cancelled for c in children):
+        parent.status = JobStatus.cancelled
+    else:
+        parent.status = JobStatus.succeeded
+        parent.result = finalize(session, parent) if finalize else None
+    parent.progress_done = finished_trials(session, parent.id)
+    parent.finished_at = utcnow()
+    return parent
 
 
 def set_progress(session: Session, job_id: int, done: int, total: int | None = None) -> None:

@@ -1,5 +1,9 @@
 """Jobs over REST: create (202 + Location, Idempotency-Key), follow (SSE), cancel; trials,
-steps with their images, workers. Evaluation tables: routes/evaluations.py."""
+steps with their images, workers. Evaluation tables: routes/evaluations.py.
+
+A client key sees (list, get, events, trials, steps) and cancels only the jobs it created;
+another client's job, trial or step is a 404 like a missing one. Supervisors and admins see
+all (flatcell.jobs.service). Event streams end within seconds of their key's revocation."""
 
 from __future__ import annotations
 
@@ -7,13 +11,21 @@ import asyncio
 from collections.abc import AsyncIterator
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Query, Response
+from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from sqlalchemy import func, select
 
-from backend.api.deps import DatabaseDep, JobClient, ReadSession, StoreDep
+from backend.api.deps import (
+    KEY_RECHECK_S,
+    DatabaseDep,
+    JobClient,
+    ReadSession,
+    SettingsDep,
+    StoreDep,
+    key_still_live,
+)
 from backend.api.routes.viewer import is_alive, viewer_path
 from backend.api.schemas import (
     JobCreate,
@@ -24,7 +36,7 @@ from backend.api.schemas import (
     TrialWithSteps,
     WorkerPublic,
 )
-from flatcell.db.models import Job, JobStatus, Step, Trial, WorkerRow, utcnow
+from flatcell.db.models import Annotator, Job, JobStatus, Step, Trial, WorkerRow, utcnow
 from flatcell.errors import NotFound
 from flatcell.jobs import service
 
@@ -42,14 +54,19 @@ def step_public(step: Step) -> StepPublic:
 
 @router.post("/jobs", status_code=202, response_model=JobPublic)
 def create_job(
-    db: DatabaseDep, user: JobClient, body: JobCreate, response: Response,
+    db: DatabaseDep, settings: SettingsDep, user: JobClient, body: JobCreate, response: Response,
     idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key")] = None,
 ) -> JobPublic:
-    """Queue a job. Repeating a request with the same Idempotency-Key returns the same job."""
+    """Queue a job. Repeating a request with the same Idempotency-Key returns the same job.
+    Flatten, collect and evaluate jobs of more than FLATCELL_SHARD_TRIALS trials are queued as
+    shards that several workers run at once; the job reads as one."""
     with db.session(write=True) as s:
         job, created = service.create_job(s, body.kind, body.params, created_by=user,
                                           idempotency_key=idempotency_key,
-                                          priority=body.priority)
+                                          priority=body.priority,
+                                          shard_trials=settings.shard_trials,
+                                          max_images=settings.max_job_images,
+                                          max_trials=settings.max_job_trials)
         out = JobPublic.model_validate(job)
     response.headers["Location"] = f"/api/jobs/{out.id}"
     if not created:
@@ -58,11 +75,13 @@ def create_job(
 
 
 @router.get("/jobs", response_model=ListOf[JobPublic])
-def list_jobs(session: ReadSession, _: JobClient, status: JobStatus | None = None,
+def list_jobs(session: ReadSession, user: JobClient, status: JobStatus | None = None,
               kind: str | None = None, offset: Annotated[int, Query(ge=0)] = 0,
               limit: Annotated[int, Query(ge=1, le=500)] = 50) -> object:
     conds = [c for c in ((Job.status == status) if status else None,
-                         (Job.kind == kind) if kind else None) if c is not None]
+                         (Job.kind == kind) if kind else None,
+                         Job.parent_id.is_(None)) if c is not None]  # shards: under their job
+    conds += service.visible_to(user)  # a client: its own jobs
     rows = session.scalars(select(Job).where(*conds).order_by(Job.id.desc())
                            .offset(offset).limit(limit))
     count = session.scalar(select(func.count(Job.id)).where(*conds)) or 0
@@ -70,20 +89,29 @@ def list_jobs(session: ReadSession, _: JobClient, status: JobStatus | None = Non
 
 
 @router.get("/jobs/{job_id}", response_model=JobPublic)
-def get_job(session: ReadSession, _: JobClient, job_id: int) -> object:
-    return JobPublic.model_validate(service.get_job(session, job_id))
+def get_job(session: ReadSession, user: JobClient, job_id: int) -> object:
+    return JobPublic.model_validate(service.get_job(session, job_id, user))
 
 
 @router.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobPublic)
-def cancel_job(db: DatabaseDep, _: JobClient, job_id: int) -> JobPublic:
-    """Cancel: at once if queued, within a second if running."""
+def cancel_job(db: DatabaseDep, user: JobClient, job_id: int) -> JobPublic:
+    """Cancel: at once if queued, within a second if running. Clients cancel their own jobs."""
     with db.session(write=True) as s:
-        return JobPublic.model_validate(service.cancel_job(s, job_id))
+        return JobPublic.model_validate(service.cancel_job(s, job_id, user))
 
 
-def _snapshot(db: DatabaseDep, job_id: int, after_step: int) -> tuple[JobPublic, list[dict]]:
+def _may_see(session: ReadSession, user: Annotator, job_id: int) -> bool:
+    try:
+        service.get_job(session, job_id, user)
+    except NotFound:
+        return False
+    return True
+
+
+def _snapshot(db: DatabaseDep, user: Annotator, job_id: int,
+              after_step: int) -> tuple[JobPublic, list[dict]]:
     with db.session() as s:
-        job = JobPublic.model_validate(service.get_job(s, job_id))
+        job = JobPublic.model_validate(service.get_job(s, job_id, user))
         rows = s.execute(
             select(Step, Trial.index, Trial.id).join(Trial, Step.trial_id == Trial.id)
             .where(Trial.job_id == job_id, Step.id > after_step).order_by(Step.id)
@@ -93,14 +121,26 @@ def _snapshot(db: DatabaseDep, job_id: int, after_step: int) -> tuple[JobPublic,
     return job, steps
 
 
+def _job_visible(db: DatabaseDep, user: JobClient, job_id: int) -> None:
+    """A 404 for a missing (or another client's) job, before a stream starts: an error raised
+    inside the stream could no longer change its status."""
+    with db.session() as s:
+        service.get_job(s, job_id, user)
+
+
 @router.get("/jobs/{job_id}/events", response_class=EventSourceResponse)
-async def job_events(db: DatabaseDep, _: JobClient, job_id: int) -> AsyncIterator[ServerSentEvent]:
+async def job_events(request: Request, db: DatabaseDep, user: JobClient, job_id: int,
+                     _: Annotated[None, Depends(_job_visible)]) -> AsyncIterator[ServerSentEvent]:
     """Server-sent events: `progress` when it changes, `step` for each finished operation,
     then `end` with the final status."""
-    job, _steps = await run_in_threadpool(_snapshot, db, job_id, 2**62)  # 404 before streaming
     last_step, last_progress = 0, None
+    checked = asyncio.get_running_loop().time()
     while True:
-        job, steps = await run_in_threadpool(_snapshot, db, job_id, last_step)
+        if asyncio.get_running_loop().time() - checked >= KEY_RECHECK_S:
+            if not await run_in_threadpool(key_still_live, request):
+                return  # revoked: the stream ends, and a reconnect gets a 401
+            checked = asyncio.get_running_loop().time()
+        job, steps = await run_in_threadpool(_snapshot, db, user, job_id, last_step)
         for st in steps:
             last_step = st["step_id"]
             yield ServerSentEvent(event="step", data=st, id=str(last_step))
@@ -117,26 +157,26 @@ async def job_events(db: DatabaseDep, _: JobClient, job_id: int) -> AsyncIterato
 
 
 @router.get("/jobs/{job_id}/trials", response_model=ListOf[TrialPublic])
-def job_trials(session: ReadSession, _: JobClient, job_id: int) -> object:
-    service.get_job(session, job_id)
+def job_trials(session: ReadSession, user: JobClient, job_id: int) -> object:
+    service.get_job(session, job_id, user)
     rows = list(session.scalars(select(Trial).where(Trial.job_id == job_id).order_by(Trial.index)))
     return ListOf[TrialPublic](data=[TrialPublic.model_validate(r) for r in rows], count=len(rows))
 
 
 @router.get("/trials/{trial_id}", response_model=TrialWithSteps)
-def get_trial(session: ReadSession, _: JobClient, trial_id: int) -> object:
+def get_trial(session: ReadSession, user: JobClient, trial_id: int) -> object:
     trial = session.get(Trial, trial_id)
-    if trial is None:
+    if trial is None or not _may_see(session, user, trial.job_id):
         raise NotFound(f"trial {trial_id} does not exist")
     base = TrialPublic.model_validate(trial).model_dump()
     return TrialWithSteps(**base, steps=[step_public(s) for s in trial.steps])
 
 
 @router.get("/steps/{step_id}/{which}.png", response_class=FileResponse)
-def step_image(session: ReadSession, store: StoreDep, _: JobClient, step_id: int,
+def step_image(session: ReadSession, store: StoreDep, user: JobClient, step_id: int,
                which: str) -> FileResponse:
     step = session.get(Step, step_id)
-    if step is None:
+    if step is None or not _may_see(session, user, step.trial.job_id):
         raise NotFound(f"step {step_id} does not exist")
     if which not in ("before", "after"):
         raise NotFound("step images are before.png and after.png")
@@ -158,9 +198,10 @@ def workers(session: ReadSession, _: JobClient) -> object:
     return ListOf[WorkerPublic](data=data, count=len(data))
 
 
-def _recent_jobs(db: DatabaseDep, limit: int) -> dict[int, JobPublic]:
+def _recent_jobs(db: DatabaseDep, user: Annotator, limit: int) -> dict[int, JobPublic]:
     with db.session() as s:
-        rows = s.scalars(select(Job).order_by(Job.id.desc()).limit(limit))
+        rows = s.scalars(select(Job).where(*service.visible_to(user))
+                         .order_by(Job.id.desc()).limit(limit))
         return {r.id: JobPublic.model_validate(r) for r in rows}
 
 
@@ -170,14 +211,20 @@ def _job_state(job: JobPublic) -> tuple:
 
 
 @router.get("/events", response_class=EventSourceResponse)
-async def all_events(db: DatabaseDep, _: JobClient,
+async def all_events(request: Request, db: DatabaseDep, user: JobClient,
                      limit: Annotated[int, Query(ge=1, le=500)] = 100,
                      ) -> AsyncIterator[ServerSentEvent]:
     """Server-sent events for the dashboard: a `job` event (the job's JSON) for each of the
-    latest jobs at connect, then whenever a job appears or its status or progress changes."""
+    latest jobs at connect, then whenever a job appears or its status or progress changes.
+    A client's stream carries only its own jobs."""
     last: dict[int, tuple] = {}
+    checked = asyncio.get_running_loop().time()
     while True:
-        jobs = await run_in_threadpool(_recent_jobs, db, limit)
+        if asyncio.get_running_loop().time() - checked >= KEY_RECHECK_S:
+            if not await run_in_threadpool(key_still_live, request):
+                return  # revoked: the stream ends, and a reconnect gets a 401
+            checked = asyncio.get_running_loop().time()
+        jobs = await run_in_threadpool(_recent_jobs, db, user, limit)
         for job_id in sorted(jobs):
             state = _job_state(jobs[job_id])
             if last.get(job_id) != state:
