@@ -42,6 +42,18 @@ def _viewer(quick: bool) -> dict[str, Any]:
     return run(quick=quick)
 
 
+def _load(quick: bool) -> dict[str, Any]:
+    from bench.load import run
+
+    return run(quick=quick)
+
+
+def _scale(quick: bool) -> dict[str, Any]:
+    from bench.scale import run
+
+    return run(quick=quick)
+
+
 def _imitation(quick: bool) -> dict[str, Any]:
     from bench.imitation import run
 
@@ -56,4 +68,6 @@ BENCHES: dict[str, Callable[[bool], dict[str, Any]]] = {
     "sim": _sim,
     "viewer": _viewer,
     "imitation": _imitation,
+    "load": _load,
+    "scale": _scale,
 }
