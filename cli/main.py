@@ -416,9 +416,12 @@ def jobs_list(limit: int = 20) -> None:
     from flatcell.db.models import Job
 
     with _session() as s:
-        for j in s.scalars(select(Job).order_by(Job.id.desc()).limit(limit)):
+        for j in s.scalars(select(Job).where(Job.parent_id.is_(None))
+                           .order_by(Job.id.desc()).limit(limit)):
+            shards = f"  {j.shards} shards" if j.shards else ""
             typer.echo(f"{j.id:>5}  {j.kind:<12} {j.status.value:<10} "
-                       f"{j.progress_done}/{j.progress_total}  {j.created_at:%Y-%m-%d %H:%M:%S}")
+                       f"{j.progress_done}/{j.progress_total}  {j.created_at:%Y-%m-%d %H:%M:%S}"
+                       f"{shards}")
 
 
 @jobs_app.command("show")
