@@ -27,6 +27,7 @@ from backend.api.routes import (
     viewer,
 )
 from backend.api.schemas import CandidatePublic
+from backend.api.security import SecurityHeaders
 from flatcell import __version__
 from flatcell.config import Settings, get_settings
 from flatcell.db.models import Annotator
@@ -62,6 +63,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.store = Store(settings.data_dir)
     app.state.key_cache = LRU[str, Annotator | None](maxsize=1024, ttl_s=KEY_TTL_S)
     app.state.candidate_cache = LRU[int, list[CandidatePublic]](maxsize=4096)
+    app.add_middleware(SecurityHeaders)  # CSP, framing, nosniff, referrer: security.py
 
     @app.exception_handler(FlatcellError)
     async def _domain_error(_: Request, exc: FlatcellError) -> JSONResponse:

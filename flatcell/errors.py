@@ -21,6 +21,12 @@ class TooLarge(FlatcellError):
     status_code = 413
 
 
+class Forbidden(FlatcellError):
+    """The caller's key may not do this (its role is not enough)."""
+
+    status_code = 403
+
+
 class NotFound(FlatcellError):
     status_code = 404
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from typing import Annotated
 
-from fastapi import Depends, FastAPI, HTTPException, Request, status
+from fastapi import Depends, FastAPI, HTTPException, Request, Security, status
+from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
 from backend.api.caches import LRU
@@ -68,11 +69,34 @@ def resolve_key_cached(app: FastAPI, key: str) -> Annotator | None:
     return app.state.key_cache.get_or_load(hash_key(key), load)
 
 
+KEY_RECHECK_S = 2.0  # long-lived responses (event streams) re-check their key this often
+
+
+def key_still_live(request: Request) -> bool:
+    """Past the key cache, straight from the database: the request's key is not revoked."""
+    key = _key_from(request)
+    if key is None:
+        return False
+    with _db(request).session() as session:
+        return resolve_key(session, key) is not None
+
+
 def _resolve(request: Request, key: str) -> Annotator | None:
     return resolve_key_cached(request.app, key)
 
 
-def get_current_user(request: Request) -> Annotator:
+# The two ways to send a key, as the OpenAPI document's security schemes. get_current_user
+# declares them for the document; _key_from reads the same headers (key_still_live too).
+API_KEY_HEADER = APIKeyHeader(name="X-API-Key", auto_error=False,
+                              description="an API key (flatcell keys create, POST /api/admin/keys)")
+BEARER = HTTPBearer(auto_error=False, description="the same key as Authorization: Bearer <key>")
+
+
+def get_current_user(
+    request: Request,
+    _header: Annotated[str | None, Security(API_KEY_HEADER)] = None,
+    _bearer: Annotated[HTTPAuthorizationCredentials | None, Security(BEARER)] = None,
+) -> Annotator:
     key = _key_from(request)
     if key is None:
         raise HTTPException(

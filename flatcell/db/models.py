@@ -217,7 +217,10 @@ class Job(Base):
     """A unit of work for a worker: the database is the queue (leases renewed by heartbeat)."""
 
     __tablename__ = "jobs"
-    __table_args__ = (Index("ix_jobs_claim", "status", "priority", "id"),)
+    # Idempotency-Keys are scoped per creator: the same key from two clients is two jobs.
+    __table_args__ = (Index("ix_jobs_claim", "status", "priority", "id"),
+                      UniqueConstraint("created_by", "idempotency_key",
+                                       name="uq_jobs_created_by_idempotency_key"))
 
     id: Mapped[int] = mapped_column(primary_key=True)
     kind: Mapped[str] = mapped_column(String(16))
@@ -225,7 +228,7 @@ class Job(Base):
     status: Mapped[JobStatus] = mapped_column(_enum(JobStatus, "job_status"),
                                               default=JobStatus.queued)
     priority: Mapped[int] = mapped_column(Integer, default=0)
-    idempotency_key: Mapped[str | None] = mapped_column(String(128), unique=True)
+    idempotency_key: Mapped[str | None] = mapped_column(String(128))
     request_hash: Mapped[str] = mapped_column(String(64))
     created_by: Mapped[int | None] = mapped_column(ForeignKey("annotators.id"))
     created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)

@@ -1,19 +1,25 @@
 """The 3-D viewer behind the API: supervisors only, HTTP and websocket proxied to the worker's
-viser server; replay requests; the dashboard's job event stream."""
+viser server, the websocket only from this origin and closed once its key is revoked; replay
+requests; the dashboard's job event stream."""
 
 from __future__ import annotations
 
 import datetime as dt
 import json
 import os
+import time
 from collections.abc import Iterator
 
 import httpx
 import pytest
-from websockets.exceptions import InvalidStatus
+from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
+from websockets.typing import Origin
 
+from backend.api.routes.viewer import origin_problem
+from backend.api.security import policy_for
 from bench.server import free_port
+from flatcell.auth import create_key, revoke_key
 from flatcell.db.models import Job, Step, Trial, WorkerRow, utcnow
 from flatcell.db.session import Database
 
@@ -51,6 +57,18 @@ def test_the_viewer_page_needs_a_supervisor_key(as_role: dict[str, httpx.Client]
     assert r.status_code == 200 and "<title>Viser</title>" in r.text
 
 
+def test_the_proxied_viewer_page_has_the_viewer_policy(as_role: dict[str, httpx.Client],
+                                                       server: str, worker: str) -> None:
+    r = as_role["supervisor"].get(f"/viewer/{worker}/")
+    assert r.status_code == 200
+    assert r.headers["x-frame-options"] == "SAMEORIGIN"
+    assert r.headers["x-content-type-options"] == "nosniff"
+    assert r.headers["referrer-policy"] == "no-referrer"
+    host = server.removeprefix("http://")
+    assert r.headers["content-security-policy"] == policy_for(f"/viewer/{worker}/", host)
+    assert f"ws://{host}" in r.headers["content-security-policy"]
+
+
 def test_the_session_cookie_lets_an_iframe_in(server: str, keys, worker: str) -> None:  # type: ignore[no-untyped-def]
     with httpx.Client(base_url=server) as browser:
         assert browser.post("/api/viewer/session").status_code == 401
@@ -80,12 +98,14 @@ def test_unknown_dead_and_blind_workers(as_role: dict[str, httpx.Client], worker
 
 def test_the_websocket_is_proxied_for_supervisors_only(server: str, keys, worker: str) -> None:  # type: ignore[no-untyped-def]
     url = server.replace("http", "ws") + f"/viewer/{worker}"
-    for key in (None, keys.demonstrator):
+    for key, code, text in ((None, 401, "needs a supervisor key"),
+                            (keys.demonstrator, 403, "for supervisors")):
         headers = {"X-API-Key": key} if key else {}
         with pytest.raises(InvalidStatus) as err:
             connect(url, additional_headers=headers, subprotocols=[VISER_PROTOCOL],
                     open_timeout=5).close()
-        assert err.value.response.status_code == 403
+        assert err.value.response.status_code == code
+        assert text in json.loads(err.value.response.body)["detail"]
     with connect(url, additional_headers={"X-API-Key": keys.supervisor},
                  subprotocols=[VISER_PROTOCOL], open_timeout=5, max_size=None) as ws:
         assert ws.subprotocol == VISER_PROTOCOL
@@ -94,6 +114,58 @@ def test_the_websocket_is_proxied_for_supervisors_only(server: str, keys, worker
             msg = ws.recv(timeout=5)
             assert isinstance(msg, bytes)
             received += len(msg)
+
+
+def test_the_websocket_refuses_other_origins(server: str, keys, worker: str) -> None:  # type: ignore[no-untyped-def]
+    url = server.replace("http", "ws") + f"/viewer/{worker}"
+    auth = {"X-API-Key": keys.supervisor}
+    for origin in ("http://evil.example", "http://127.0.0.1:1", "null", "file://",
+                   server.replace("127.0.0.1", "localhost")):
+        with pytest.raises(InvalidStatus) as err:
+            connect(url, origin=Origin(origin), additional_headers=auth,
+                    subprotocols=[VISER_PROTOCOL], open_timeout=5).close()
+        assert err.value.response.status_code == 403, origin
+        assert "Origin" in json.loads(err.value.response.body)["detail"], origin
+    # This server's own origin (what the dashboard's iframe sends) is let in.
+    with connect(url, origin=Origin(server), additional_headers=auth,
+                 subprotocols=[VISER_PROTOCOL], open_timeout=5, max_size=None) as ws:
+        assert isinstance(ws.recv(timeout=5), bytes)
+
+
+@pytest.mark.parametrize(
+    ("origin", "host", "ok"),
+    [(None, "lab:8000", True), ("http://lab:8000", "lab:8000", True),
+     ("https://Lab.example", "lab.example:443", True), ("http://lab", "lab:80", True),
+     ("https://lab", "lab:80", False), ("http://lab:8001", "lab:8000", False),
+     ("http://lab:8000", None, False), ("ws://lab:8000", "lab:8000", False)])
+def test_origin_rule(origin: str | None, host: str | None, ok: bool) -> None:
+    assert (origin_problem(origin, host) is None) == ok
+
+
+@pytest.mark.parametrize("how", ["api", "database"])
+def test_the_websocket_closes_when_its_key_is_revoked(  # type: ignore[no-untyped-def]
+        server: str, keys, db: Database, worker: str, how: str) -> None:
+    with db.session(write=True) as s:
+        key = create_key(s, "night-shift", "supervisor")[1]
+    url = server.replace("http", "ws") + f"/viewer/{worker}"
+    with connect(url, additional_headers={"X-API-Key": key}, subprotocols=[VISER_PROTOCOL],
+                 open_timeout=5, max_size=None) as ws:
+        assert isinstance(ws.recv(timeout=5), bytes)
+        prefix = key.split("_")[1]
+        if how == "api":
+            with httpx.Client(base_url=server, headers={"X-API-Key": keys.admin}) as admin:
+                assert admin.post(f"/api/admin/keys/{prefix}/revoke").status_code == 204
+        else:  # `flatcell keys revoke` from another process: this one's key cache is stale
+            with db.session(write=True) as s:
+                revoke_key(s, prefix)
+        revoked = time.monotonic()
+        with pytest.raises(ConnectionClosed) as closed:
+            while time.monotonic() - revoked < 15:
+                ws.recv(timeout=15)
+        waited = time.monotonic() - revoked
+    assert closed.value.rcvd is not None
+    assert closed.value.rcvd.code == 1008 and closed.value.rcvd.reason == "API key revoked"
+    assert waited < 6, waited  # re-checked every 2 s
 
 
 def _trial_with_steps(db: Database, *, recorded: bool) -> int:

@@ -5,6 +5,14 @@ private container network) and registers its address with its heartbeat. Browser
 viewer only through `/viewer/{worker_id}/`, which checks a supervisor's key and proxies the
 viewer's page and its websocket. An <iframe> cannot send headers: `POST /api/viewer/session`
 puts the key in an HttpOnly, SameSite=Strict cookie scoped to /viewer.
+
+The websocket is refused (403 with a message) when its Origin is not this API's own origin:
+the Origin's host and port must equal the request's Host header, so a reverse proxy in front
+must pass Host through (nginx: ``proxy_set_header Host $host``). A handshake without an
+Origin is let in: browsers always send one, so only non-browser clients (scripts, tests) omit
+it, and they must send the key themselves. While a websocket is open the key is checked
+against the database every ``KEY_RECHECK_S`` seconds; once it is revoked the socket is closed
+(1008, "API key revoked").
 """
 
 from __future__ import annotations
@@ -13,17 +21,22 @@ import asyncio
 import contextlib
 import datetime as dt
 from typing import Annotated
+from urllib.parse import urlsplit
 
 import httpx
 import websockets
 from fastapi import APIRouter, Depends, HTTPException, Request, Response, WebSocket, status
 from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
 from sqlalchemy import func, select
 from starlette.websockets import WebSocketDisconnect
 from websockets.typing import Subprotocol
 
-from backend.api.deps import DatabaseDep, Supervisor, resolve_key_cached
+from backend.api.deps import KEY_RECHECK_S, DatabaseDep, Supervisor, resolve_key_cached
+from backend.api.errors import errors
+from backend.api.params import NamePath
 from backend.api.schemas import ReplayAccepted, ReplayRequest
+from flatcell.auth import resolve_key
 from flatcell.db.models import Annotator, Role, Step, Trial, WorkerRow, utcnow
 from flatcell.db.session import Database
 from flatcell.errors import Conflict, InvalidInput, NotFound
@@ -60,8 +73,9 @@ def close_viewer_session(response: Response) -> None:
     response.delete_cookie(VIEWER_COOKIE, path="/viewer")
 
 
-@router.post("/workers/{worker_id}/replay", status_code=202, response_model=ReplayAccepted)
-def request_replay(db: DatabaseDep, _: Supervisor, worker_id: str,
+@router.post("/workers/{worker_id}/replay", status_code=202, response_model=ReplayAccepted,
+             responses=errors(409))
+def request_replay(db: DatabaseDep, _: Supervisor, worker_id: NamePath,
                    body: ReplayRequest) -> ReplayAccepted:
     """Ask a worker's viewer to replay a stored trial (one step of it, or all)."""
     with db.session(write=True) as s:
@@ -108,6 +122,38 @@ def _check(user: Annotator | None, key: str | None) -> None:
                             f"the 3-D viewer is for supervisors; yours is a {user.role.value} key")
 
 
+DEFAULT_PORTS = {"http": "80", "https": "443"}
+
+
+def _host_port(host: str, scheme: str) -> str:
+    host = host.strip().lower()
+    default = DEFAULT_PORTS.get(scheme)
+    if default and host.endswith(f":{default}"):
+        host = host.removesuffix(f":{default}")
+    return host
+
+
+def origin_problem(origin: str | None, host: str | None) -> str | None:
+    """Why a websocket handshake's Origin is refused, or None if it is this API's own (or
+    absent: a non-browser client)."""
+    if origin is None:
+        return None
+    parts = urlsplit(origin.strip())
+    if parts.scheme not in DEFAULT_PORTS or not parts.netloc:
+        return f"Origin {origin!r} is not an http(s) origin"
+    if not host or _host_port(parts.netloc, parts.scheme) != _host_port(host, parts.scheme):
+        return (f"Origin {origin!r} is not this server's ({host or 'no Host header'}): the 3-D "
+                "viewer's websocket is only for the dashboard served from here")
+    return None
+
+
+def _key_still_allowed(db: Database, key: str) -> bool:
+    """Straight from the database, past the key cache: the key is live and may view."""
+    with db.session() as s:
+        user = resolve_key(s, key)
+        return user is not None and user.role in VIEWER_ROLES
+
+
 def _upstream(db: Database, worker_id: str) -> str:
     with db.session() as s:
         worker = s.get(WorkerRow, worker_id)
@@ -144,14 +190,19 @@ async def viewer_http(request: Request, worker_id: str, path: str,
 @proxy.websocket("/viewer/{worker_id}")  # viser's page connects to its own path, no slash
 @proxy.websocket("/viewer/{worker_id}/{path:path}")
 async def viewer_ws(websocket: WebSocket, worker_id: str, path: str = "") -> None:
+    db: Database = websocket.app.state.db
     key = _viewer_key(dict(websocket.headers), websocket.cookies)
-    user = await run_in_threadpool(resolve_key_cached, websocket.app, key) if key else None
     try:
+        problem = origin_problem(websocket.headers.get("origin"), websocket.headers.get("host"))
+        if problem:
+            raise HTTPException(status.HTTP_403_FORBIDDEN, problem)
+        user = await run_in_threadpool(resolve_key_cached, websocket.app, key) if key else None
         _check(user, key)
-        base = await run_in_threadpool(_upstream, websocket.app.state.db, worker_id)
-    except (HTTPException, NotFound, Conflict):
-        await websocket.close(code=status.WS_1008_POLICY_VIOLATION)
+        base = await run_in_threadpool(_upstream, db, worker_id)
+    except (HTTPException, NotFound, Conflict) as exc:
+        await _deny(websocket, exc)
         return
+    assert key is not None  # _check refused a missing key
     url = "ws" + base.removeprefix("http") + "/" + path
     protocols = [Subprotocol(p.strip()) for p in
                  websocket.headers.get("sec-websocket-protocol", "").split(",") if p.strip()]
@@ -178,9 +229,21 @@ async def viewer_ws(websocket: WebSocket, worker_id: str, path: str = "") -> Non
             else:
                 await websocket.send_text(data)
 
-    tasks = [asyncio.create_task(to_viewer()), asyncio.create_task(to_browser())]
+    async def watch_key() -> None:
+        """Return once the key is revoked (or the database says it may no longer view)."""
+        while True:
+            await asyncio.sleep(KEY_RECHECK_S)
+            with contextlib.suppress(Exception):  # a database hiccup is not a revocation
+                if not await run_in_threadpool(_key_still_allowed, db, key):
+                    return
+
+    watcher = asyncio.create_task(watch_key())
+    tasks = [asyncio.create_task(to_viewer()), asyncio.create_task(to_browser()), watcher]
+    code, reason = 1000, ""
     try:
         await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        if watcher.done():
+            code, reason = status.WS_1008_POLICY_VIOLATION, "API key revoked"
     finally:
         for t in tasks:
             t.cancel()
@@ -190,4 +253,15 @@ async def viewer_ws(websocket: WebSocket, worker_id: str, path: str = "") -> Non
                 await t
         await upstream.close()
         with contextlib.suppress(RuntimeError, WebSocketDisconnect):  # the browser left first
-            await websocket.close()
+            await websocket.close(code=code, reason=reason)
+
+
+async def _deny(websocket: WebSocket, exc: HTTPException | NotFound | Conflict) -> None:
+    """Refuse a handshake with its status and a message (a bare 403 where the server cannot
+    send a body)."""
+    code, detail = ((exc.status_code, exc.detail) if isinstance(exc, HTTPException)
+                    else (exc.status_code, exc.message))
+    if "websocket.http.response" in websocket.scope.get("extensions", {}):
+        await websocket.send_denial_response(JSONResponse({"detail": detail}, status_code=code))
+    else:
+        await websocket.close(code=status.WS_1008_POLICY_VIOLATION, reason=str(detail)[:120])
