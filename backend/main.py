@@ -23,6 +23,7 @@ from backend.api.routes import (
     jobs,
     policies,
     seedlists,
+    stats,
     system,
     viewer,
 )
@@ -33,6 +34,7 @@ from flatcell.config import Settings, get_settings
 from flatcell.db.models import Annotator
 from flatcell.db.session import Database
 from flatcell.errors import FlatcellError
+from flatcell.gc import periodic as periodic_gc
 from flatcell.storage import Store
 
 FRONTEND_DIST = Path(__file__).resolve().parents[1] / "frontend" / "dist"
@@ -51,9 +53,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        app.state.gc = periodic_gc(settings, app.state.db, app.state.store)  # GC_INTERVAL_S
         async with httpx.AsyncClient(timeout=10.0) as client:  # the viewer proxy's
             app.state.http = client
             yield
+        if app.state.gc is not None:
+            app.state.gc.stop()
         app.state.db.dispose()
 
     app = FastAPI(title="flatcell", version=__version__, lifespan=lifespan,
@@ -77,7 +82,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     api = APIRouter(prefix="/api")
     for module in (system, images, annotation, annotations_routes, export, jobs, evaluations,
-                   policies, seedlists, admin, viewer):
+                   policies, seedlists, admin, viewer, stats):
         api.include_router(module.router)
     app.include_router(api)
     app.include_router(viewer.proxy)
