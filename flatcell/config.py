@@ -63,9 +63,18 @@ class Settings(BaseSettings):
     min_fabric_contrast: float = Field(40.0, ge=0, le=255)
 
     # Uploads.
-    max_upload_bytes: int = Field(20 * 1024 * 1024, ge=1024)
+    max_upload_bytes: int = Field(20 * 1024 * 1024, ge=1024)  # one file
+    # One upload request: its whole body, and its number of files. Past either the upload is
+    # refused (413) as soon as the count passes it; the files stream to temporary files.
+    max_upload_request_bytes: int = Field(256 * 1024 * 1024, ge=1024)
+    max_upload_files: int = Field(100, ge=1, le=10_000)
     max_image_pixels: int = Field(40_000_000, ge=1024)
+    # What decoding one image may take (a progressive JPEG keeps all its coefficients; a PNG is
+    # decoded in strips, a baseline JPEG at 1/2 to 1/8 scale): a larger one is refused (413).
+    max_decode_bytes: int = Field(64 * 1024 * 1024, ge=1024 * 1024)
     min_image_side: int = Field(32, ge=8)
+    # Every other request body (JSON): larger ones get a 413. 2 MiB holds a 100,000-seed list.
+    max_json_bytes: int = Field(2 * 1024 * 1024, ge=1024)
 
     # Quotas per job created through the API (the CLI, run by the operator, has none): images
     # of a generate or label-oracle job; trials of flatten and collect, and policies × fabrics ×

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
+from typing import IO
 
 from flatcell.images import atomic_write
 
@@ -37,11 +38,29 @@ class Store:
         atomic_write(self.step_path(sha), png)
         return sha
 
-    def put(self, sha256: str, original: bytes, ext: str, working_png: bytes) -> Path:
-        atomic_write(self.originals / sha256[:2] / f"{sha256}.{ext}", original)
-        path = self.image_path(sha256)
-        atomic_write(path, working_png)
-        return path
+    def original_path(self, sha256: str, ext: str) -> Path:
+        return self.originals / sha256[:2] / f"{sha256}.{ext}"
+
+    def put(self, sha256: str, original: bytes | IO[bytes], ext: str,
+            working_png: bytes) -> list[Path]:
+        """Store an upload's original and working image; returns the files this call created
+        (not those already there: content-addressed, they may belong to other rows), so that
+        a caller whose batch fails can remove exactly what it added."""
+        created: list[Path] = []
+        try:
+            for path, data in ((self.original_path(sha256, ext), original),
+                               (self.image_path(sha256), working_png)):
+                if atomic_write(path, data):
+                    created.append(path)
+        except BaseException:
+            self.remove(created)
+            raise
+        return created
+
+    @staticmethod
+    def remove(paths: list[Path]) -> None:
+        for path in paths:
+            path.unlink(missing_ok=True)
 
     @staticmethod
     def replay_rel(trial_id: int, index: int) -> str:
