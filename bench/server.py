@@ -21,12 +21,15 @@ def free_port() -> int:
 
 
 @contextmanager
-def api_process(data_dir: Path, **env: str) -> Iterator[str]:
-    """`flatcell serve` in a subprocess with FLATCELL_DATA_DIR=data_dir; yields its base URL."""
+def api_process(data_dir: Path, database_url: str | None = None, **env: str) -> Iterator[str]:
+    """`flatcell serve` in a subprocess with FLATCELL_DATA_DIR=data_dir (and its SQLite
+    database, unless database_url names another); yields its base URL."""
     port = free_port()
     full_env = {**os.environ, "FLATCELL_DATA_DIR": str(data_dir), "FLATCELL_API_HOST": "127.0.0.1",
                 "FLATCELL_API_PORT": str(port), **env}
     full_env.pop("FLATCELL_DATABASE_URL", None)
+    if database_url is not None:
+        full_env["FLATCELL_DATABASE_URL"] = database_url
     log = open(data_dir / "api.log", "w")  # noqa: SIM115 - closed below
     proc = subprocess.Popen([sys.executable, "-m", "cli", "serve"], env=full_env,
                             stdout=subprocess.DEVNULL, stderr=log)

@@ -61,3 +61,32 @@ def test_imitation_bench_breaks_the_gap_down_per_decision() -> None:
     assert {"an_raw", "an_snapped", "pn_alone"} <= set(variants)
     for row in variants.values():
         assert 0 <= row["one_op_success"] <= 1 and row["point_error_px_median"] >= 0
+
+
+LOAD_KINDS = {
+    "POST /api/annotation/next", "POST /api/annotation/submit",  # demonstrators
+    # supervisors: the dashboard's stream (time to headers, to the first event) and the rest
+    "GET /api/events", "SSE /api/events",
+    "GET /api/jobs", "GET /api/evaluations/table2",
+    "GET /api/jobs/{id}/events", "SSE /api/jobs/{id}/events",
+    "POST /api/jobs", "GET /api/jobs/{id}",  # REST clients
+    "GET /api/health",  # the probe
+}
+
+
+def test_load_bench_mixes_every_user_kind_without_an_error() -> None:
+    """10 s of the mix on SQLite, a worker running the clients' jobs."""
+    figures = bench_json("load")
+    assert set(figures) >= {"sqlite"} and "postgresql" not in figures  # --quick: SQLite only
+    run = figures["sqlite"]
+    assert figures["errors"] == run["errors"] == 0, run["error_samples"] or run["exceptions"]
+    assert set(run["kinds"]) == LOAD_KINDS
+    for kind, row in run["kinds"].items():
+        assert row["errors"] == 0 and row["requests"] > 0, kind
+        assert 0 < row["p50_ms"] <= row["p95_ms"] <= row["max_ms"], kind
+    assert run["labels_acknowledged"] > 20 and run["labels_lost"] == 0
+    assert run["labels_stored"] >= run["labels_acknowledged"]
+    # One worker on a busy machine may finish none of them in 10 s: none may fail or be lost.
+    assert run["jobs"]["created"] >= 1 and run["jobs"].get("failed", 0) == 0, run["jobs"]
+    assert run["jobs"]["failed_in_database"] == 0 and run["jobs_lost"] == 0
+    assert run["sse_events_received"]["/api/events"] > 0
