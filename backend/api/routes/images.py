@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, cast
 
-from fastapi import APIRouter, File, Form, Query, UploadFile
+from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
@@ -25,9 +25,10 @@ from backend.api.schemas import (
     ListOf,
     UploadedImage,
 )
+from backend.api.uploads import read_upload_form
 from flatcell.db.models import Image
-from flatcell.errors import InvalidInput, NotFound, TooLarge
-from flatcell.ingest import ingest
+from flatcell.errors import InvalidInput, NotFound
+from flatcell.ingest import ingest_batch
 
 router = APIRouter(prefix="/images", tags=["images"])
 
@@ -46,36 +47,52 @@ def with_candidates(image: Image, cache: CandidateCache) -> ImageWithCandidates:
     return image_public(image, ImageWithCandidates, candidates=cands)  # type: ignore[return-value]
 
 
-@router.post("", status_code=201, response_model=ListOf[UploadedImage])
+UPLOAD_BODY = {"requestBody": {"required": True, "content": {"multipart/form-data": {"schema": {
+    "type": "object", "required": ["files"], "properties": {
+        "files": {"type": "array", "items": {"type": "string", "format": "binary"},
+                  "description": "PNG, JPEG or BMP images"},
+        "fabric": {"type": "string", "description": "fabric type I–IV, if known"},
+    }}}}}}
+
+
+@router.post("", status_code=201, response_model=ListOf[UploadedImage],
+             openapi_extra=UPLOAD_BODY)
 async def upload_images(
+    request: Request,
     db: DatabaseDep,
     store: StoreDep,
     settings: SettingsDep,
     _: Uploader,
-    files: Annotated[list[UploadFile], File(description="PNG, JPEG or BMP images")],
-    fabric: Annotated[str | None, Form(description="fabric type I–IV, if known")] = None,
 ) -> ListOf[UploadedImage]:
-    """Add images to the labelling queue. All files are taken, or none: an error names the file."""
-    if not files:
-        raise InvalidInput("no files: send one or more images in the 'files' field")
-    blobs = []
-    for upload in files:
-        name = upload.filename or "upload"
-        data = await upload.read(settings.max_upload_bytes + 1)
-        if len(data) > settings.max_upload_bytes:
-            raise TooLarge(f"{name}: over the {settings.max_upload_bytes}-byte upload limit")
-        blobs.append((name, data))
+    """Add images to the labelling queue. All files are taken, or none: an error names the file.
 
-    def ingest_all() -> list[UploadedImage]:
-        with db.session(write=True) as session:
-            out = []
-            for name, data in blobs:
-                image, created = ingest(session, store, data, settings, source="upload",
-                                        name=name, fabric_code=fabric)
-                out.append(image_public(image, UploadedImage, created=created))
-            return out  # type: ignore[return-value]
+    The body (multipart: ``files``, optional ``fabric``) is read only once the key is checked,
+    streamed to temporary files; past FLATCELL_MAX_UPLOAD_REQUEST_BYTES in all,
+    FLATCELL_MAX_UPLOAD_BYTES in one file or FLATCELL_MAX_UPLOAD_FILES files it is refused (413)
+    as soon as the count passes the limit.
+    """
+    async with read_upload_form(
+        request, max_files=settings.max_upload_files, max_file_bytes=settings.max_upload_bytes,
+        max_request_bytes=settings.max_upload_request_bytes,
+    ) as form:
+        files = form.files_in("files")
+        if not files:
+            raise InvalidInput("no files: send one or more images in the 'files' field "
+                               "(multipart/form-data)")
+        for upload in files:
+            if "\x00" in upload.name:  # stored as the original name; PostgreSQL refuses NUL
+                raise InvalidInput(
+                    f"{upload.name!r}: a file name must not contain NUL characters (\\x00)")
+        fabric = form.fields.get("fabric") or None
 
-    out = await run_in_threadpool(ingest_all)  # decoding and segmenting are CPU work
+        def present(image: Image, created: bool) -> UploadedImage:
+            return cast(UploadedImage, image_public(image, UploadedImage, created=created))
+
+        def ingest_all() -> list[UploadedImage]:
+            return ingest_batch(db, store, [(f.name, f.file) for f in files], settings, present,
+                                source="upload", fabric_code=fabric)
+
+        out = await run_in_threadpool(ingest_all)  # decoding and segmenting are CPU work
     return ListOf(data=out, count=len(out))
 
 
@@ -108,5 +125,7 @@ def get_image(session: ReadSession, cache: CandidateCache, _: Labeller,
 def get_png(session: ReadSession, store: StoreDep, _: Labeller, image_id: int) -> FileResponse:
     """The working-resolution image. Content-addressed, so browsers may keep it."""
     path = store.image_path(_get(session, image_id).sha256)
+    if not path.is_file():  # the row outlived its file (deleted by hand, a lost volume)
+        raise NotFound(f"image {image_id}'s file is missing from the store")
     return FileResponse(path, media_type="image/png",
                         headers={"Cache-Control": "private, max-age=31536000, immutable"})

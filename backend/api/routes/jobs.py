@@ -183,7 +183,10 @@ def step_image(session: ReadSession, store: StoreDep, user: JobClient, step_id: 
     sha = step.before_sha if which == "before" else step.after_sha
     if sha is None:
         raise NotFound(f"step {step_id} failed and has no after image")
-    return FileResponse(store.step_path(sha), media_type="image/png",
+    path = store.step_path(sha)
+    if not path.is_file():  # the row outlived its file (deleted by hand, a lost volume)
+        raise NotFound(f"step {step_id}'s {which} image is missing from the store")
+    return FileResponse(path, media_type="image/png",
                         headers={"Cache-Control": "private, max-age=31536000, immutable"})
 
 
