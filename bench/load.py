@@ -166,6 +166,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="flatcell-load-") as tmp:
         root = Path(tmp)
+        root.chmod(0o755)  # the PostgreSQL server runs as postgres when we are root
         results["sqlite"] = run_on("sqlite (WAL)", None, root / "sqlite", pngs, duration_s)
         if not quick:
             with _postgres(root / "pg") as url:
