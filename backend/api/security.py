@@ -8,8 +8,10 @@ Three Content-Security-Policies, chosen by path:
   EventSource to this origin, frames (the viewer) from this origin;
 - the viewer (``/viewer/…``, viser's page from the worker): viser's page is one inline script
   that unpacks a WebAssembly zstd decoder and injects its bundle as inline <script> and
-  <style>, so it needs 'unsafe-inline' scripts and styles and 'wasm-unsafe-eval'; its
-  websocket goes to this origin (ws:/wss: of the request's own host, besides 'self');
+  <style>, so it needs 'unsafe-inline' scripts and styles, and its bundle calls eval (seen in
+  Chromium), so 'unsafe-eval' too (with inline scripts allowed it adds little); its
+  websocket goes to this origin (ws:/wss: of the request's own host, besides 'self'), and
+  three.js fetches its built-in assets (the environment map) from data: and blob: URLs;
 - the API docs (``/docs``, ``/redoc``): FastAPI's pages load Swagger UI and ReDoc from
   cdn.jsdelivr.net with an inline script.
 
@@ -33,7 +35,7 @@ APP_CSP = "; ".join((
     "frame-src 'self'", "worker-src 'self'", "base-uri 'none'", *COMMON))
 
 VIEWER_CSP = "; ".join((
-    "default-src 'self'", "script-src 'self' 'unsafe-inline' 'wasm-unsafe-eval'",
+    "default-src 'self'", "script-src 'self' 'unsafe-inline' 'unsafe-eval'",
     "style-src 'self' 'unsafe-inline'", "img-src 'self' data: blob:",
     "font-src 'self' data:", "worker-src 'self' blob:", "base-uri 'self'", *COMMON))
 
@@ -59,7 +61,7 @@ REPLACED = {name for name, _ in STATIC_HEADERS} | {b"content-security-policy"}
 def policy_for(path: str, host: str | None) -> str:
     """The Content-Security-Policy of a response to `path`, requested with Host `host`."""
     if path.startswith("/viewer/"):
-        connect = "connect-src 'self'"
+        connect = "connect-src 'self' data: blob:"
         if host and SAFE_HOST.match(host):  # 'self' covers ws: in CSP 3; older engines need it
             connect += f" ws://{host} wss://{host}"
         return f"{VIEWER_CSP}; {connect}"

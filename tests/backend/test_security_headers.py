@@ -67,8 +67,9 @@ def test_the_api_docs_may_load_their_cdn(as_role: dict[str, httpx.Client]) -> No
 
 def test_the_viewer_policy_names_its_websocket_host() -> None:
     d = directives(policy_for("/viewer/w1/", "127.0.0.1:8000"))
-    assert d["connect-src"] == ["'self'", "ws://127.0.0.1:8000", "wss://127.0.0.1:8000"]
-    assert "'wasm-unsafe-eval'" in d["script-src"] and d["frame-ancestors"] == ["'self'"]
+    assert d["connect-src"] == ["'self'", "data:", "blob:", "ws://127.0.0.1:8000",
+                                "wss://127.0.0.1:8000"]
+    assert "'unsafe-inline'" in d["script-src"] and d["frame-ancestors"] == ["'self'"]
     # A Host that is not a plain host[:port] adds nothing to the policy.
     d = directives(policy_for("/viewer/w1/", "evil; script-src *"))
-    assert d["connect-src"] == ["'self'"]
+    assert d["connect-src"] == ["'self'", "data:", "blob:"]

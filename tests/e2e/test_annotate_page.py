@@ -13,7 +13,7 @@ from backend.main import FRONTEND_DIST
 from flatcell.db.models import Annotation, AnnotationKind
 from flatcell.db.session import Database
 from tests.backend.test_annotation_api import seed
-from tests.e2e.browser import chromium
+from tests.e2e.browser import chromium, watch_csp
 
 pytestmark = pytest.mark.e2e
 
@@ -49,6 +49,7 @@ def test_label_three_undo_one_skip_one(server: str, keys, db: Database, tmp_path
         seed(sup, 5)
         with chromium() as browser:
             page = browser.new_page(viewport={"width": 1280, "height": 900})
+            blocked = watch_csp(page)
             page.goto(server)
             page.fill("#key", "fc_wrong_key")
             page.press("#key", "Enter")
@@ -88,6 +89,7 @@ def test_label_three_undo_one_skip_one(server: str, keys, db: Database, tmp_path
             expect(counts).to_have_attribute("data-skipped", "1")
             expect(counts).to_have_attribute("data-labelled", "2")
             page.screenshot(path=str(tmp_path / "annotate.png"))
+            assert blocked == [], blocked  # the page works under its Content-Security-Policy
 
         with db.session() as s:
             rows = list(s.scalars(select(Annotation).order_by(Annotation.id)))

@@ -15,7 +15,7 @@ from playwright.sync_api import Browser, Page, expect
 
 from backend.main import FRONTEND_DIST
 from flatcell.config import Settings
-from tests.e2e.browser import chromium
+from tests.e2e.browser import chromium, watch_csp
 from tests.worker.helpers import start_worker, stop
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
@@ -24,8 +24,11 @@ LIVE_MS = 90_000  # a CPU worker: start-up, then ~3 s per trial
 TRIALS = 4
 
 
-def log_in(browser: Browser, server: str, key: str) -> Page:
+def log_in(browser: Browser, server: str, key: str,
+           blocked: list[str] | None = None) -> Page:
     page = browser.new_page(viewport={"width": 1400, "height": 1000})
+    if blocked is not None:
+        watch_csp(page, blocked)
     page.goto(server)
     page.fill("#key", key)
     page.press("#key", "Enter")
@@ -49,7 +52,8 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
     try:
         with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
                 chromium() as browser:
-            page = log_in(browser, server, keys.supervisor)
+            blocked: list[str] = []
+            page = log_in(browser, server, keys.supervisor, blocked)
             expect(page).to_have_url(re.compile(r"#/dashboard$"))
             page.evaluate("window.__sameDocument = true")  # gone if the page reloads
             expect(page.locator("#viewer-status")).to_have_text(
@@ -133,6 +137,8 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             expect(table2).to_have_count(1)
             expect(table2.locator("td.policy")).to_have_text("wrinkle")
             assert page.evaluate("window.__sameDocument") is True, "the page reloaded"
+            # The dashboard and the embedded viewer work under their Content-Security-Policies.
+            assert blocked == [], blocked
     finally:
         if worker is not None:
             stop(worker)
