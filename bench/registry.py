@@ -54,6 +54,12 @@ def _scale(quick: bool) -> dict[str, Any]:
     return run(quick=quick)
 
 
+def _disk(quick: bool) -> dict[str, Any]:
+    from bench.disk import run
+
+    return run(quick=quick)
+
+
 def _imitation(quick: bool) -> dict[str, Any]:
     from bench.imitation import run
 
@@ -70,4 +76,5 @@ BENCHES: dict[str, Callable[[bool], dict[str, Any]]] = {
     "imitation": _imitation,
     "load": _load,
     "scale": _scale,
+    "disk": _disk,
 }
