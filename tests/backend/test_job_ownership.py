@@ -5,6 +5,7 @@ normal need a supervisor; a job over the quota is refused with a 422 naming the 
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Iterator
 
 import httpx
@@ -186,3 +187,22 @@ def test_the_default_quota_refuses_100000_images(as_role: dict[str, httpx.Client
                                                   "params": {"count": 100_000}})
     assert r.status_code == 422
     assert "over the limit of 10000 images per job" in r.json()["detail"]
+
+
+@pytest.mark.parametrize("path", ["/api/events", "/api/jobs/{id}/events"])
+def test_event_streams_end_when_their_key_is_revoked(server: str, db: Database,  # type: ignore[no-untyped-def]
+                                                     keys, path: str) -> None:
+    with db.session(write=True) as s:
+        key = create_key(s, "temp-scheduler", "client")[1]
+    with client(server, key) as c, client(server, keys.admin) as admin:
+        job = c.post("/api/jobs", json=FLATTEN).json()  # queued: its stream never ends itself
+        with c.stream("GET", path.format(id=job["id"]), timeout=20) as r:
+            assert r.status_code == 200
+            lines = r.iter_lines()
+            assert any(line.startswith("data:") for line in lines)  # the first event
+            assert admin.post(f"/api/admin/keys/{key.split('_')[1]}/revoke").status_code == 204
+            revoked = time.monotonic()
+            for _ in lines:  # more events (none here), then the end of the stream
+                pass
+            assert time.monotonic() - revoked < 6
+        assert c.get(path.format(id=job["id"])).status_code == 401
