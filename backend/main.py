@@ -13,6 +13,8 @@ from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from backend.api.caches import KEY_TTL_S, LRU
+from backend.api.errors import install_openapi
+from backend.api.http import ApiFallback, BodyLimit
 from backend.api.routes import (
     admin,
     annotation,
@@ -44,7 +46,8 @@ def _validation_message(exc: RequestValidationError) -> str:
     parts = []
     for err in exc.errors():
         loc = ".".join(str(p) for p in err.get("loc", ()) if p != "body")
-        parts.append(f"{loc}: {err.get('msg')}" if loc else str(err.get("msg")))
+        msg = str(err.get("msg")).removeprefix("Value error, ")
+        parts.append(f"{loc}: {msg}" if loc else msg)
     return "; ".join(parts) or "invalid request"
 
 
@@ -68,7 +71,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.store = Store(settings.data_dir)
     app.state.key_cache = LRU[str, Annotator | None](maxsize=1024, ttl_s=KEY_TTL_S)
     app.state.candidate_cache = LRU[int, list[CandidatePublic]](maxsize=4096)
+    # The last added runs first: security headers go on every answer, the 413 included.
+    app.add_middleware(BodyLimit, max_bytes=settings.max_json_bytes)  # 413: http.py
     app.add_middleware(SecurityHeaders)  # CSP, framing, nosniff, referrer: security.py
+    install_openapi(app)  # every error status of every operation, with ErrorBody: errors.py
 
     @app.exception_handler(FlatcellError)
     async def _domain_error(_: Request, exc: FlatcellError) -> JSONResponse:
@@ -86,6 +92,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         api.include_router(module.router)
     app.include_router(api)
     app.include_router(viewer.proxy)
+    # After every API route: JSON 404 for unknown /api paths, 405 with the path's Allow.
+    app.mount("/api", ApiFallback(lambda: app.routes), name="api-fallback")
 
     if (FRONTEND_DIST / "index.html").exists():
         app.mount("/", StaticFiles(directory=FRONTEND_DIST, html=True), name="frontend")

@@ -8,6 +8,9 @@ from typing import Annotated, Generic, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, StrictInt, StrictStr
 
 from flatcell.db.models import AnnotationKind, AnnotationSource, JobStatus, Review, Role, Side
+from flatcell.fields import Id, Index, Text
+from flatcell.jobs.params import KINDS
+from flatcell.seedlists import MAX_SEEDS, SEED_LIMIT
 
 T = TypeVar("T")
 
@@ -81,7 +84,7 @@ class ProgressPublic(BaseModel):
 
 
 class NextRequest(BaseModel):
-    exclude: list[int] = Field(default_factory=list, max_length=16,
+    exclude: list[Id] = Field(default_factory=list, max_length=16,
                                description="image ids the page already holds (prefetch)")
 
 
@@ -91,16 +94,16 @@ class NextResponse(BaseModel):
 
 
 class LabelRequest(BaseModel):
-    lease_token: str = Field(min_length=1, max_length=64)
-    left_candidate_id: int
-    right_candidate_id: int
+    lease_token: Text = Field(min_length=1, max_length=64)
+    left_candidate_id: Id
+    right_candidate_id: Id
     lead_time_s: float | None = Field(None, ge=0, le=86400,
                                       description="seconds the image was on screen")
 
 
 class SkipRequest(BaseModel):
-    lease_token: str = Field(min_length=1, max_length=64)
-    reason: str = Field(min_length=1, max_length=500)
+    lease_token: Text = Field(min_length=1, max_length=64)
+    reason: Text = Field(min_length=1, max_length=500)
     lead_time_s: float | None = Field(None, ge=0, le=86400)
 
 
@@ -129,11 +132,11 @@ class UndoResponse(BaseModel):
 
 class ReviewRequest(BaseModel):
     verdict: Review
-    note: str | None = Field(None, max_length=2000)
+    note: Text | None = Field(None, max_length=2000)
 
 
 class KeyCreate(BaseModel):
-    name: str = Field(min_length=1, max_length=64)
+    name: Text = Field(min_length=1, max_length=64)
     role: Role
 
 
@@ -150,8 +153,10 @@ class Health(BaseModel):
 
 
 class JobCreate(BaseModel):
-    kind: str = Field(description="generate, flatten, collect, evaluate or label-oracle")
-    params: dict = Field(default_factory=dict)
+    kind: str = Field(description="generate, flatten, collect, evaluate, label-oracle or train",
+                      json_schema_extra={"enum": [k for k in sorted(KINDS)]})
+    params: dict = Field(default_factory=dict, description="the kind's parameters "
+                         "(flatcell.jobs.params); an unknown or invalid one is a 422 naming it")
     priority: int = Field(0, ge=-100, le=100)
 
 
@@ -311,8 +316,8 @@ class WorkerPublic(ORM):
 
 class ReplayRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    trial_id: int = Field(ge=1)
-    step_index: int | None = Field(None, ge=0, description="one step; none: the whole trial")
+    trial_id: Id
+    step_index: Index | None = Field(None, description="one step; none: the whole trial")
 
 
 class ReplayAccepted(BaseModel):
@@ -344,8 +349,14 @@ class SeedListCreate(BaseModel):
     flatcell.seedlists (range, duplicates, name)."""
 
     model_config = ConfigDict(extra="forbid")
-    name: StrictStr = Field(description="1 to 64 of A-Z a-z 0-9 _ . -")
-    seeds: list[StrictInt] = Field(description="distinct seeds, 0 <= seed < 2**31, at most 100000")
+    name: StrictStr = Field(description="1 to 64 of A-Z a-z 0-9 _ . -",
+                            json_schema_extra={"pattern": r"^[A-Za-z0-9_.-]{1,64}$"})
+    seeds: list[StrictInt] = Field(
+        description="distinct seeds, 0 <= seed < 2**31, at most 100000",
+        # Documents the rules flatcell.seedlists enforces (with messages that name the seed).
+        json_schema_extra={"minItems": 1, "maxItems": MAX_SEEDS, "uniqueItems": True,
+                           "items": {"type": "integer", "minimum": 0,
+                                     "maximum": SEED_LIMIT - 1}})
 
 
 class SeedListSummary(BaseModel):

@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
-from typing import Literal, TypedDict, cast
+from typing import Annotated, Literal, TypedDict, cast
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from flatcell.errors import InvalidInput
+from flatcell.fields import INT32_MAX, Text
 from flatcell.policies import BUILTIN
+from flatcell.seedlists import SEED_LIMIT
 
 FabricCode = Literal["I", "II", "III", "IV"]
 Tier = Literal["buckles", "corner"]
@@ -16,6 +25,20 @@ Source = Literal["human", "oracle"]
 
 class _Params(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+# Trials keep their seed in a 32-bit column (flatcell.seedlists.SEED_LIMIT): a job's seeds,
+# seed_start to seed_start + count - 1, must all fit.
+SeedStart = Annotated[int, Field(ge=0, le=SEED_LIMIT - 1, description=(
+    f"the first seed; the job's seeds are seed_start, seed_start + 1, …, all below {SEED_LIMIT}"))]
+# A policy name: a built-in, or learned/NAME@VERSION with options.
+PolicyName = Annotated[Text, Field(min_length=1, max_length=200)]
+
+
+def _seeds_fit(seed_start: int, n: int, what: str) -> None:
+    if seed_start + n > SEED_LIMIT:
+        raise ValueError(f"seed_start {seed_start} + {what} {n} runs past the largest seed "
+                         f"{SEED_LIMIT - 1}")
 
 
 LEARNED_PREFIX = "learned/"
@@ -69,8 +92,8 @@ class Fault(_Params):
     (the step is unstable, the trial fails), ``unreachable`` makes the arms refuse the move (the
     policy tries again). Cells without fault drills refuse the job."""
 
-    trial: int = Field(ge=0)
-    step: int = Field(ge=0)
+    trial: int = Field(ge=0, le=INT32_MAX)
+    step: int = Field(ge=0, le=INT32_MAX)
     kind: Literal["nan", "unreachable"] = "nan"
 
 
@@ -80,7 +103,12 @@ class GenerateParams(_Params):
     count: int = Field(ge=1, le=100_000)
     fabric: FabricCode = "I"
     tier: Tier = "buckles"
-    seed_start: int = Field(0, ge=0)
+    seed_start: SeedStart = 0
+
+    @model_validator(mode="after")
+    def _seeds(self) -> GenerateParams:
+        _seeds_fit(self.seed_start, self.count, "count")
+        return self
 
 
 class LabelOracleParams(GenerateParams):
@@ -88,13 +116,18 @@ class LabelOracleParams(GenerateParams):
 
 
 class EpisodeParams(_Params):
-    policy: str
+    policy: PolicyName
     trials: int = Field(ge=1, le=10_000)
     fabric: FabricCode = "I"
     tier: Tier = "buckles"
     max_ops: int = Field(10, ge=1, le=100)
-    seed_start: int = Field(0, ge=0)
+    seed_start: SeedStart = 0
     fault: Fault | None = None
+
+    @model_validator(mode="after")
+    def _seeds(self) -> EpisodeParams:
+        _seeds_fit(self.seed_start, self.trials, "trials")
+        return self
 
     @field_validator("policy")
     @classmethod
@@ -116,11 +149,11 @@ class CollectParams(EpisodeParams):
 class EvaluateParams(_Params):
     """The paper's protocol: every policy on the same stored seeds, per fabric type."""
 
-    policies: list[str] = Field(min_length=1, max_length=16)
+    policies: list[PolicyName] = Field(min_length=1, max_length=16)
     fabrics: list[FabricCode] = Field(default_factory=lambda: list[FabricCode](["I"]),
                                       min_length=1)
     tier: Tier = "buckles"
-    seed_list: str = "table2"
+    seed_list: Annotated[Text, Field(min_length=1, max_length=64)] = "table2"
     seeds: int | None = Field(None, ge=1, le=10_000, description="use only the first N seeds")
     max_ops: int = Field(10, ge=1, le=100)
 
@@ -158,17 +191,17 @@ class TrainParams(_Params):
     pn_width: int = Field(16, ge=2, le=128)
     pn_epochs: int = Field(40, ge=1, le=1000)
     an_epochs: int = Field(40, ge=1, le=1000)
-    proj_from_epoch: int = Field(31, ge=1)
+    proj_from_epoch: int = Field(31, ge=1, le=INT32_MAX)
     use_projection: bool = True
     fusion: Literal["attention", "gating"] = "attention"
     pn_batch: int = Field(32, ge=1, le=1024)
     an_batch: int = Field(32, ge=1, le=1024)
     pn_lr: float = Field(1e-3, gt=0, le=1, description="paper: 5e-4")
     an_lr: float = Field(3e-4, gt=0, le=1, description="paper: 1e-4")
-    max_samples: int | None = Field(None, ge=2)
-    pn_from: str | None = Field(None, description="reuse the PN of learned/NAME@VERSION "
-                                "(same data and seed: an AN-only ablation)")
-    seed: int = 0
+    max_samples: int | None = Field(None, ge=2, le=INT32_MAX)
+    pn_from: PolicyName | None = Field(None, description="reuse the PN of learned/NAME@VERSION "
+                                       "(same data and seed: an AN-only ablation)")
+    seed: int = Field(0, ge=0, le=INT32_MAX)
     device: Literal["cpu", "cuda"] = "cpu"
 
     @field_validator("image_size")

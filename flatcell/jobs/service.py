@@ -35,6 +35,7 @@ from flatcell.db.models import (
     utcnow,
 )
 from flatcell.errors import Conflict, Forbidden, InvalidInput, NotFound
+from flatcell.fields import INT32_MAX
 from flatcell.jobs.params import LEARNED_PREFIX, parse_learned, validate_params
 
 
@@ -313,7 +314,9 @@ def count_jobs(session: Session, status: JobStatus | None = None) -> int:
 def learned_policy(session: Session, name: str) -> PolicyVersion | None:
     """The registered checkpoint behind learned/NAME@VERSION (options aside), or None."""
     base, _, version = parse_learned(name)[0].removeprefix(LEARNED_PREFIX).partition("@")
-    if not version.isdigit():
+    # ASCII digits only ("²".isdigit() is true, int("²") fails), and what the column holds.
+    if not (version.isascii() and version.isdigit() and len(version) <= 10) \
+            or int(version) > INT32_MAX:
         return None
     return session.scalar(select(PolicyVersion).where(PolicyVersion.name == base,
                                                       PolicyVersion.version == int(version)))

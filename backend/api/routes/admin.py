@@ -6,6 +6,8 @@ from fastapi import APIRouter, Request
 from sqlalchemy import select
 
 from backend.api.deps import Admin, DatabaseDep, ReadSession
+from backend.api.errors import errors
+from backend.api.params import NamePath
 from backend.api.schemas import AnnotatorPublic, KeyCreate, KeyCreated, ListOf
 from flatcell.auth import create_key, revoke_key
 from flatcell.db.models import Annotator
@@ -13,7 +15,7 @@ from flatcell.db.models import Annotator
 router = APIRouter(prefix="/admin", tags=["admin"])
 
 
-@router.post("/keys", status_code=201, response_model=KeyCreated)
+@router.post("/keys", status_code=201, response_model=KeyCreated, responses=errors(409))
 def new_key(db: DatabaseDep, _: Admin, body: KeyCreate) -> KeyCreated:
     """Create an annotator (if new) and a key for it. The key is shown only in this response."""
     with db.session(write=True) as session:
@@ -23,7 +25,7 @@ def new_key(db: DatabaseDep, _: Admin, body: KeyCreate) -> KeyCreated:
 
 
 @router.post("/keys/{prefix}/revoke", status_code=204)
-def revoke(request: Request, db: DatabaseDep, _: Admin, prefix: str) -> None:
+def revoke(request: Request, db: DatabaseDep, _: Admin, prefix: NamePath) -> None:
     """Revoke a key: at once in this process, within a few seconds in other API processes."""
     with db.session(write=True) as session:
         revoke_key(session, prefix)

@@ -6,6 +6,7 @@ from fastapi import APIRouter
 from sqlalchemy.orm import Session
 
 from backend.api.deps import CandidateCache, DatabaseDep, Labeller, ReadSession, SettingsDep
+from backend.api.errors import errors
 from backend.api.routes.images import with_candidates
 from backend.api.schemas import (
     AnnotationPublic,
@@ -48,7 +49,8 @@ def next_task(
                             progress=_progress(session, user, settings))
 
 
-@router.post("/submit", status_code=201, response_model=AnnotationPublic)
+@router.post("/submit", status_code=201, response_model=AnnotationPublic,
+             responses=errors(409))
 def submit(db: DatabaseDep, user: Labeller, body: LabelRequest) -> AnnotationPublic:
     """Record the left and the right point: both candidates of the leased image, one per side."""
     with db.session(write=True) as session:
@@ -58,7 +60,8 @@ def submit(db: DatabaseDep, user: Labeller, body: LabelRequest) -> AnnotationPub
             right_candidate_id=body.right_candidate_id, lead_time_s=body.lead_time_s))
 
 
-@router.post("/skip", status_code=201, response_model=AnnotationPublic)
+@router.post("/skip", status_code=201, response_model=AnnotationPublic,
+             responses=errors(409))
 def skip(db: DatabaseDep, user: Labeller, body: SkipRequest) -> AnnotationPublic:
     with db.session(write=True) as session:
         return AnnotationPublic.model_validate(service.skip(
@@ -66,7 +69,7 @@ def skip(db: DatabaseDep, user: Labeller, body: SkipRequest) -> AnnotationPublic
             lead_time_s=body.lead_time_s))
 
 
-@router.post("/undo", response_model=UndoResponse)
+@router.post("/undo", response_model=UndoResponse, responses=errors(409))
 def undo(db: DatabaseDep, settings: SettingsDep, cache: CandidateCache,
          user: Labeller) -> UndoResponse:
     """Undo your last label or skip; its image comes back to you to label again."""

@@ -9,6 +9,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import selectinload
 
 from backend.api.deps import DatabaseDep, Labeller, ReadSession, Supervisor
+from backend.api.params import IdFilter, IdPath, Offset
 from backend.api.schemas import AnnotationPublic, ListOf, ReviewRequest
 from flatcell.annotation import service
 from flatcell.db.models import Annotation, AnnotationKind, AnnotationSource, Review, Role
@@ -20,13 +21,13 @@ router = APIRouter(prefix="/annotations", tags=["annotations"])
 def list_annotations(
     session: ReadSession,
     user: Labeller,
-    annotator_id: int | None = None,
-    image_id: int | None = None,
+    annotator_id: IdFilter = None,
+    image_id: IdFilter = None,
     kind: AnnotationKind | None = None,
     source: AnnotationSource | None = None,
     review: Review | None = None,
     include_undone: bool = False,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> object:
     """Demonstrators see their own annotations; supervisors and admins see everyone's."""
@@ -51,7 +52,7 @@ def list_annotations(
 
 @router.post("/{annotation_id}/review", response_model=AnnotationPublic)
 def review_annotation(
-    db: DatabaseDep, user: Supervisor, annotation_id: int, body: ReviewRequest
+    db: DatabaseDep, user: Supervisor, annotation_id: IdPath, body: ReviewRequest
 ) -> AnnotationPublic:
     """Accept or reject a label; rejected labels stay out of every export."""
     with db.session(write=True) as session:

@@ -10,6 +10,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from backend.api.deps import JobClient, ReadSession
+from backend.api.params import IdFilter
 from backend.api.schemas import (
     ByFabric,
     ByFabricRow,
@@ -21,12 +22,14 @@ from backend.api.schemas import (
 )
 from flatcell import evaluation
 from flatcell.db.models import EvaluationRow
+from flatcell.fields import Text
 
 router = APIRouter(tags=["evaluations"])
 
-Policy = Annotated[str | None, Query(description="one policy; none: all")]
-Fabric = Annotated[str | None, Query(description="one fabric type (I, II, …); none: all")]
-Tier = Annotated[str | None, Query(description="one difficulty tier; none: all")]
+Policy = Annotated[Text | None, Query(max_length=255, description="one policy; none: all")]
+Fabric = Annotated[Text | None, Query(max_length=255,
+                                       description="one fabric type (I, II, …); none: all")]
+Tier = Annotated[Text | None, Query(max_length=255, description="one difficulty tier; none: all")]
 
 
 def _rows(session: Session, policy: str | None, fabric: str | None, tier: str | None,
@@ -44,7 +47,7 @@ def _figures(pooled: evaluation.PolicyFigures) -> dict:
 
 @router.get("/evaluations", response_model=ListOf[EvaluationPublic])
 def evaluations(session: ReadSession, _: JobClient, policy: Policy = None, fabric: Fabric = None,
-                tier: Tier = None, job_id: int | None = None) -> object:
+                tier: Tier = None, job_id: IdFilter = None) -> object:
     """The stored rows, one per policy and fabric of each evaluate job, oldest first."""
     rows = _rows(session, policy, fabric, tier, job_id)
     return ListOf[EvaluationPublic](data=[EvaluationPublic.model_validate(r) for r in rows],

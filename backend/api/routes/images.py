@@ -18,6 +18,8 @@ from backend.api.deps import (
     StoreDep,
     Uploader,
 )
+from backend.api.errors import PNG
+from backend.api.params import IdPath, Offset
 from backend.api.schemas import (
     CandidatePublic,
     ImagePublic,
@@ -100,7 +102,7 @@ async def upload_images(
 def list_images(
     session: ReadSession,
     _: Uploader,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Offset = 0,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> ListOf[ImagePublic]:
     rows = session.scalars(select(Image).order_by(Image.id).offset(offset).limit(limit))
@@ -117,12 +119,13 @@ def _get(session: ReadSession, image_id: int) -> Image:
 
 @router.get("/{image_id}", response_model=ImageWithCandidates)
 def get_image(session: ReadSession, cache: CandidateCache, _: Labeller,
-              image_id: int) -> ImagePublic:
+              image_id: IdPath) -> ImagePublic:
     return with_candidates(_get(session, image_id), cache)
 
 
-@router.get("/{image_id}/png", response_class=FileResponse)
-def get_png(session: ReadSession, store: StoreDep, _: Labeller, image_id: int) -> FileResponse:
+@router.get("/{image_id}/png", response_class=FileResponse, responses=PNG)
+def get_png(session: ReadSession, store: StoreDep, _: Labeller,
+            image_id: IdPath) -> FileResponse:
     """The working-resolution image. Content-addressed, so browsers may keep it."""
     path = store.image_path(_get(session, image_id).sha256)
     if not path.is_file():  # the row outlived its file (deleted by hand, a lost volume)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import AsyncIterator
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
@@ -26,6 +26,8 @@ from backend.api.deps import (
     StoreDep,
     key_still_live,
 )
+from backend.api.errors import PNG, errors
+from backend.api.params import IdPath, Offset, TextFilter
 from backend.api.routes.viewer import is_alive, viewer_path
 from backend.api.schemas import (
     JobCreate,
@@ -76,7 +78,7 @@ def create_job(
 
 @router.get("/jobs", response_model=ListOf[JobPublic])
 def list_jobs(session: ReadSession, user: JobClient, status: JobStatus | None = None,
-              kind: str | None = None, offset: Annotated[int, Query(ge=0)] = 0,
+              kind: TextFilter = None, offset: Offset = 0,
               limit: Annotated[int, Query(ge=1, le=500)] = 50) -> object:
     conds = [c for c in ((Job.status == status) if status else None,
                          (Job.kind == kind) if kind else None,
@@ -89,12 +91,13 @@ def list_jobs(session: ReadSession, user: JobClient, status: JobStatus | None = 
 
 
 @router.get("/jobs/{job_id}", response_model=JobPublic)
-def get_job(session: ReadSession, user: JobClient, job_id: int) -> object:
+def get_job(session: ReadSession, user: JobClient, job_id: IdPath) -> object:
     return JobPublic.model_validate(service.get_job(session, job_id, user))
 
 
-@router.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobPublic)
-def cancel_job(db: DatabaseDep, user: JobClient, job_id: int) -> JobPublic:
+@router.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobPublic,
+             responses=errors(409))
+def cancel_job(db: DatabaseDep, user: JobClient, job_id: IdPath) -> JobPublic:
     """Cancel: at once if queued, within a second if running. Clients cancel their own jobs."""
     with db.session(write=True) as s:
         return JobPublic.model_validate(service.cancel_job(s, job_id, user))
@@ -121,7 +124,7 @@ def _snapshot(db: DatabaseDep, user: Annotator, job_id: int,
     return job, steps
 
 
-def _job_visible(db: DatabaseDep, user: JobClient, job_id: int) -> None:
+def _job_visible(db: DatabaseDep, user: JobClient, job_id: IdPath) -> None:
     """A 404 for a missing (or another client's) job, before a stream starts: an error raised
     inside the stream could no longer change its status."""
     with db.session() as s:
@@ -129,7 +132,7 @@ def _job_visible(db: DatabaseDep, user: JobClient, job_id: int) -> None:
 
 
 @router.get("/jobs/{job_id}/events", response_class=EventSourceResponse)
-async def job_events(request: Request, db: DatabaseDep, user: JobClient, job_id: int,
+async def job_events(request: Request, db: DatabaseDep, user: JobClient, job_id: IdPath,
                      _: Annotated[None, Depends(_job_visible)]) -> AsyncIterator[ServerSentEvent]:
     """Server-sent events: `progress` when it changes, `step` for each finished operation,
     then `end` with the final status."""
@@ -157,14 +160,14 @@ async def job_events(request: Request, db: DatabaseDep, user: JobClient, job_id:
 
 
 @router.get("/jobs/{job_id}/trials", response_model=ListOf[TrialPublic])
-def job_trials(session: ReadSession, user: JobClient, job_id: int) -> object:
+def job_trials(session: ReadSession, user: JobClient, job_id: IdPath) -> object:
     service.get_job(session, job_id, user)
     rows = list(session.scalars(select(Trial).where(Trial.job_id == job_id).order_by(Trial.index)))
     return ListOf[TrialPublic](data=[TrialPublic.model_validate(r) for r in rows], count=len(rows))
 
 
 @router.get("/trials/{trial_id}", response_model=TrialWithSteps)
-def get_trial(session: ReadSession, user: JobClient, trial_id: int) -> object:
+def get_trial(session: ReadSession, user: JobClient, trial_id: IdPath) -> object:
     trial = session.get(Trial, trial_id)
     if trial is None or not _may_see(session, user, trial.job_id):
         raise NotFound(f"trial {trial_id} does not exist")
@@ -172,14 +175,12 @@ def get_trial(session: ReadSession, user: JobClient, trial_id: int) -> object:
     return TrialWithSteps(**base, steps=[step_public(s) for s in trial.steps])
 
 
-@router.get("/steps/{step_id}/{which}.png", response_class=FileResponse)
-def step_image(session: ReadSession, store: StoreDep, user: JobClient, step_id: int,
-               which: str) -> FileResponse:
+@router.get("/steps/{step_id}/{which}.png", response_class=FileResponse, responses=PNG)
+def step_image(session: ReadSession, store: StoreDep, user: JobClient, step_id: IdPath,
+               which: Literal["before", "after"]) -> FileResponse:
     step = session.get(Step, step_id)
     if step is None or not _may_see(session, user, step.trial.job_id):
         raise NotFound(f"step {step_id} does not exist")
-    if which not in ("before", "after"):
-        raise NotFound("step images are before.png and after.png")
     sha = step.before_sha if which == "before" else step.after_sha
     if sha is None:
         raise NotFound(f"step {step_id} failed and has no after image")

@@ -6,9 +6,10 @@ from fastapi import APIRouter
 from sqlalchemy import select
 
 from backend.api.deps import JobClient, ReadSession
+from backend.api.params import NamePath
 from backend.api.schemas import ListOf, MetricPoint, PolicyPublic
 from flatcell.db.models import PolicyVersion, TrainingMetric
-from flatcell.errors import NotFound
+from flatcell.errors import InvalidInput, NotFound
 from flatcell.jobs.service import learned_policy
 from flatcell.policies import BUILTIN
 
@@ -28,9 +29,12 @@ def list_policies(session: ReadSession, _: JobClient) -> object:
 
 
 @router.get("/{name:path}/metrics", response_model=ListOf[MetricPoint])
-def policy_metrics(session: ReadSession, _: JobClient, name: str) -> object:
+def policy_metrics(session: ReadSession, _: JobClient, name: NamePath) -> object:
     """Per-epoch training curves of a learned policy (learned/NAME@VERSION)."""
-    row = learned_policy(session, name)
+    try:
+        row = learned_policy(session, name)
+    except ValueError as exc:  # options after the name that parse_learned refuses
+        raise InvalidInput(str(exc)) from None
     if row is None:
         raise NotFound(f"no learned policy {name!r}")
     points = session.scalars(select(TrainingMetric).where(TrainingMetric.policy_id == row.id)

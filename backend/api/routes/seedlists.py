@@ -5,6 +5,8 @@ from __future__ import annotations
 from fastapi import APIRouter, Response
 
 from backend.api.deps import DatabaseDep, JobClient, ReadSession, Supervisor
+from backend.api.errors import errors
+from backend.api.params import NamePath
 from backend.api.schemas import ListOf, SeedListCreate, SeedListPublic, SeedListSummary
 from flatcell import seedlists
 from flatcell.db.models import SeedList
@@ -16,7 +18,7 @@ def _public(row: SeedList) -> SeedListPublic:
     return SeedListPublic(name=row.name, seeds=row.seeds, count=len(row.seeds))
 
 
-@router.post("", status_code=201, response_model=SeedListPublic)
+@router.post("", status_code=201, response_model=SeedListPublic, responses=errors(409))
 def create_seed_list(db: DatabaseDep, _: Supervisor, body: SeedListCreate,
                      response: Response) -> SeedListPublic:
     """Store a new list; 409 if the name is taken, 422 for a bad name or seeds."""
@@ -34,5 +36,5 @@ def list_seed_lists(session: ReadSession, _: JobClient) -> object:
 
 
 @router.get("/{name}", response_model=SeedListPublic)
-def get_seed_list(session: ReadSession, _: JobClient, name: str) -> SeedListPublic:
+def get_seed_list(session: ReadSession, _: JobClient, name: NamePath) -> SeedListPublic:
     return _public(seedlists.get_seed_list(session, name))

@@ -33,6 +33,8 @@ from starlette.websockets import WebSocketDisconnect
 from websockets.typing import Subprotocol
 
 from backend.api.deps import KEY_RECHECK_S, DatabaseDep, Supervisor, resolve_key_cached
+from backend.api.errors import errors
+from backend.api.params import NamePath
 from backend.api.schemas import ReplayAccepted, ReplayRequest
 from flatcell.auth import resolve_key
 from flatcell.db.models import Annotator, Role, Step, Trial, WorkerRow, utcnow
@@ -71,8 +73,9 @@ def close_viewer_session(response: Response) -> None:
     response.delete_cookie(VIEWER_COOKIE, path="/viewer")
 
 
-@router.post("/workers/{worker_id}/replay", status_code=202, response_model=ReplayAccepted)
-def request_replay(db: DatabaseDep, _: Supervisor, worker_id: str,
+@router.post("/workers/{worker_id}/replay", status_code=202, response_model=ReplayAccepted,
+             responses=errors(409))
+def request_replay(db: DatabaseDep, _: Supervisor, worker_id: NamePath,
                    body: ReplayRequest) -> ReplayAccepted:
     """Ask a worker's viewer to replay a stored trial (one step of it, or all)."""
     with db.session(write=True) as s:
