@@ -160,18 +160,27 @@ def _postgres(root: Path) -> Any:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
+    """FLATCELL_BENCH_LOAD_S: seconds per database (10 quick, else 60);
+    FLATCELL_BENCH_LOAD_DATABASES: which, in this order (sqlite quick, else sqlite,postgresql)."""
     duration_s = float(os.environ.get("FLATCELL_BENCH_LOAD_S", 10 if quick else 60))
+    databases = os.environ.get("FLATCELL_BENCH_LOAD_DATABASES",
+                               "sqlite" if quick else "sqlite,postgresql").split(",")
+    if not set(databases) <= {"sqlite", "postgresql"}:
+        raise ValueError(f"FLATCELL_BENCH_LOAD_DATABASES: sqlite and/or postgresql, not "
+                         f"{databases}")
     n_images = int(LABELS_PER_S * duration_s * 1.5) + 50
     pngs = [encode_png(synth_fabric(i).image) for i in range(n_images)]
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="flatcell-load-") as tmp:
         root = Path(tmp)
         root.chmod(0o755)  # the PostgreSQL server runs as postgres when we are root
-        results["sqlite"] = run_on("sqlite (WAL)", None, root / "sqlite", pngs, duration_s)
-        if not quick:
-            with _postgres(root / "pg") as url:
-                results["postgresql"] = run_on("postgresql", url, root / "postgresql", pngs,
-                                               duration_s)
+        for name in databases:
+            if name == "sqlite":
+                results[name] = run_on("sqlite (WAL)", None, root / name, pngs, duration_s)
+            else:
+                with _postgres(root / "pg") as url:
+                    results[name] = run_on("postgresql (throwaway, fsync off)", url,
+                                           root / name, pngs, duration_s)
     return {"bench": "load", "duration_s": duration_s, "users": USERS, "images": n_images,
             "workers": 1, **results,
             "errors": sum(r["errors"] for r in results.values())}
