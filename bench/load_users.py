@@ -8,11 +8,13 @@ and the side figures (events received, job turnaround).
 
 - Demonstrators (FastHttpUser): next → look at the image 0.5–2 s → submit, as a person does.
 - Supervisors (HttpUser, requests streams): the dashboard's stream GET /api/events open the
-  whole time (reopened every DASHBOARD_STREAM_S), and in a loop: GET /api/jobs?limit=50,
-  GET /api/evaluations/table2, the newest job's GET /api/jobs/{id}/events read until its `end`
-  or JOB_STREAM_S, a pause.
+  whole time (reopened every DASHBOARD_STREAM_S, or half the run if shorter), and in a loop:
+  GET /api/jobs?limit=50, GET /api/evaluations/table2, the newest job's GET /api/jobs/{id}/events
+  read until its `end` or JOB_STREAM_S (a quarter of the run if shorter), a pause.
 - REST clients (FastHttpUser): POST /api/jobs (small generate and flatten jobs in turn, with an
   Idempotency-Key), follow the Location every second until it finishes, a pause.
+- A probe: GET /api/health twice a second.
+Every request counts, from the first user's arrival (all arrive within 4 s, then wait a moment).
 """
 
 from __future__ import annotations
