@@ -113,7 +113,10 @@ CONFIG = schemathesis.Config.from_dict({
     # most frameworks), so the coverage phase's duplicates are not refused and are not tried.
     "phases": {"stateful": {"enabled": False},
                "coverage": {"generate-duplicate-query-parameters": False}},
-    "checks": {"positive_data_acceptance": {"enabled": False}},
+    # A body past a limit (size, files, fields) is a 413 whatever else is wrong with it.
+    "checks": {"positive_data_acceptance": {"enabled": False},
+               "negative_data_rejection": {"expected-statuses": [
+                   400, 401, 403, 404, 405, 406, 409, 413, 415, 422, 428, 429]}},
 })
 schema = schemathesis.openapi.from_dict(DOCUMENT, config=CONFIG)
 
