@@ -93,6 +93,8 @@ class ApiFallback:
                            f"{', '.join(allowed)}"},
                 status_code=405, headers={"Allow": ", ".join(allowed)})
         else:
-            response = JSONResponse({"detail": f"no API route at {path}: see /docs"},
+            hint = (f" (did you mean {path.rstrip('/')}?)"
+                    if path.endswith("/") and self.allowed(path.rstrip("/")) else "")
+            response = JSONResponse({"detail": f"no API route at {path}{hint}: see /docs"},
                                     status_code=404)
         await response(scope, receive, send)

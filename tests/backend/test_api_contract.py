@@ -247,6 +247,7 @@ def test_an_unknown_api_path_is_a_json_404(as_role: dict[str, httpx.Client]) -> 
     for method in ("GET", "POST", "OPTIONS"):
         assert_refused(as_role["admin"].request(method, "/api/no/such/thing"), 404,
                        "no API route at /api/no/such/thing")
+    assert_refused(as_role["admin"].get("/api/jobs/"), 404, "did you mean /api/jobs?")
 
 
 def test_the_pages_are_still_served(as_role: dict[str, httpx.Client]) -> None:
