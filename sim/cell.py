@@ -148,6 +148,9 @@ class SimCell(Cell):
         return state
 
     def restore_state(self, state: np.ndarray) -> None:
+        # Reset first: MuJoCo's warning counters survive mj_setState, and a blow-up before
+        # would make every later step read as unstable.
+        mujoco.mj_resetData(self.model, self.data)
         mujoco.mj_setState(self.model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
         mujoco.mj_forward(self.model, self.data)
         self._unstable = None

@@ -43,8 +43,12 @@ def calibration_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-@pytest.fixture(params=sorted(CELLS))
-def cell(request: pytest.FixtureRequest, tmp_path: Path, calibration_file: Path) -> Iterator[Cell]:
+@pytest.fixture(scope="module", params=sorted(CELLS))
+def cell(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory,
+         calibration_file: Path) -> Iterator[Cell]:
+    """One cell of each kind for the module (each test starts from a reset): making one costs
+    seconds (the sim measures its flat area; the twin renders its first frames)."""
+    tmp_path = tmp_path_factory.mktemp(request.param)
     settings = Settings(data_dir=tmp_path, cell=request.param, real_arms="sim.twin:arms",
                         real_camera=str(tmp_path / "twin" / "frames" / "%06d.png"),
                         real_calibration=calibration_file, full_area_px=16300)
@@ -142,7 +146,9 @@ def test_fault_drills_are_survived_and_reported(cell: Cell) -> None:
     assert not out.ok and out.stop_reason == "unstable"
     with pytest.raises(ValueError, match="unknown fault"):
         cell.inject_fault("fire")
-    assert np.array_equal(cell.reset(SEED).image, obs.image)
+    again = cell.reset(SEED)  # a reset recovers: the same start, and operations work again
+    assert np.array_equal(again.image, obs.image)
+    assert cell.execute(centre_pull(cell, again.image)).ok
 
 
 def test_frames_and_records_follow_an_operation(cell: Cell) -> None:

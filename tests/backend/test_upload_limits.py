@@ -159,7 +159,9 @@ def test_each_limit_is_a_413_that_names_it(limited: httpx.Client, db: Database,
     r = upload(limited, *[(f"f{i}.png", os.urandom(70_000)) for i in range(3)])
     assert r.status_code == 413 and "200000-byte limit for one request" in r.json()["detail"]
     # The same without a Content-Length (chunked): refused once the count passes it.
-    r = post_stream(limited, multipart([("a.bin", 3), ("b.bin", 3)], os.urandom(40_000)))
+    # (three files of 80 kB: each under the per-file limit, 240 kB together)
+    r = post_stream(limited, multipart([("a.bin", 2), ("b.bin", 2), ("c.bin", 2)],
+                                       os.urandom(40_000)))
     assert r.status_code == 413 and "200000-byte limit for one request" in r.json()["detail"]
     r = post_stream(limited, multipart([("huge.png", 3)], os.urandom(40_000)))
     assert r.status_code == 413
