@@ -116,12 +116,13 @@ def run(quick: bool = False) -> dict[str, Any]:
         root = Path(tmp)
         root.chmod(0o755)
         with postgres_server(root / "pg") as url:
-            settings = _settings(root / "data", url)
             upgrade(url)
             seeds, shard = (4, 1) if quick else (20, 2)
-            one = _evaluate(settings, 1, seeds, shard)
-            two = _evaluate(settings, 2, seeds, shard)
-            queue = _queue(settings, 8 if quick else 32, 64 if quick else 960)
+            # Each run its own data dir: a warm library of settled starts would favour the second.
+            one = _evaluate(_settings(root / "data1", url), 1, seeds, shard)
+            two = _evaluate(_settings(root / "data2", url), 2, seeds, shard)
+            queue = _queue(_settings(root / "data3", url), 8 if quick else 32,
+                           64 if quick else 960)
     return {"bench": "scale", "database": "postgresql (throwaway, fsync off)",
             "evaluate_sharded": {"one_worker": one, "two_workers": two,
                                  "speedup": round(one["wall_s"] / two["wall_s"], 2),

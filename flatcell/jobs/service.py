@@ -278,10 +278,12 @@ def finish_parent(session: Session, job_id: int,
     parent = session.scalar(select(Job).where(Job.id == parent_id).with_for_update())
     if parent is None or not parent.shards or parent.status.finished:
         return None
+    unfinished = session.scalar(select(func.count(Job.id)).where(
+        Job.parent_id == parent.id, Job.status.in_((JobStatus.queued, JobStatus.running))))
+    if unfinished:
+        return None
     children = list(session.scalars(select(Job).where(Job.parent_id == parent.id)
                                     .order_by(Job.id)))
-    if any(not c.status.finished for c in children):
-        return None
     failed = [c for c in children if c.status == JobStatus.failed]
     if failed:
         parent.status = JobStatus.failed
