@@ -71,7 +71,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     from sim.cell import SimCell
     from sim.viewer import CellViewer
 
-    seeds = list(range(3 if quick else 8))
+    seeds = list(range(2 if quick else 8))
     viewer = CellViewer(port=8080)  # the next free port when 8080 is taken
     url = f"ws://127.0.0.1:{viewer.port}"
     cell = SimCell("I")

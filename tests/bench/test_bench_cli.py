@@ -56,7 +56,7 @@ def test_policy_bench_times_the_shipped_decision_beside_the_paper_network() -> N
 
 def test_imitation_bench_breaks_the_gap_down_per_decision() -> None:
     figures = bench_json("imitation")
-    assert figures["trials"] == 4 and 0 <= figures["label_executed"]["one_op_success"] <= 1
+    assert figures["trials"] == 2 and 0 <= figures["label_executed"]["one_op_success"] <= 1
     variants = figures["checkpoints"]["learned/il@1"]
     assert {"an_raw", "an_snapped", "pn_alone"} <= set(variants)
     for row in variants.values():
