@@ -24,9 +24,17 @@ def free_port() -> int:
 def api_process(data_dir: Path, database_url: str | None = None, **env: str) -> Iterator[str]:
     """`flatcell serve` in a subprocess with FLATCELL_DATA_DIR=data_dir (and its SQLite
     database, unless database_url names another); yields its base URL."""
+    with api_server(data_dir, database_url, env=env) as (base, _):
+        yield base
+
+
+@contextmanager
+def api_server(data_dir: Path, database_url: str | None = None, *, start_timeout_s: float = 30,
+               env: dict[str, str] | None = None) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+    """As `api_process`, yielding the process too (for those who measure it)."""
     port = free_port()
     full_env = {**os.environ, "FLATCELL_DATA_DIR": str(data_dir), "FLATCELL_API_HOST": "127.0.0.1",
-                "FLATCELL_API_PORT": str(port), **env}
+                "FLATCELL_API_PORT": str(port), **(env or {})}
     full_env.pop("FLATCELL_DATABASE_URL", None)
     if database_url is not None:
         full_env["FLATCELL_DATABASE_URL"] = database_url
@@ -35,7 +43,7 @@ def api_process(data_dir: Path, database_url: str | None = None, **env: str) -> 
                             stdout=subprocess.DEVNULL, stderr=log)
     base = f"http://127.0.0.1:{port}"
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + start_timeout_s
         while True:
             try:
                 if httpx.get(f"{base}/api/health", timeout=1).status_code == 200:
@@ -45,7 +53,7 @@ def api_process(data_dir: Path, database_url: str | None = None, **env: str) -> 
             if proc.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(f"the API did not start: {last_lines(data_dir / 'api.log')}")
             time.sleep(0.1)
-        yield base
+        yield base, proc
     finally:
         proc.terminate()
         try:

@@ -4,18 +4,14 @@ that names it as soon as it is passed, a refused batch leaves no file, a lost fi
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import httpx
 import pytest
 from sqlalchemy import func, select
 
-from bench.server import free_port, last_lines
+from bench.server import api_server
 from flatcell.config import Settings
 from flatcell.db.models import Image, Step, Trial
 from flatcell.db.session import Database
@@ -60,38 +56,6 @@ def image_rows(db: Database) -> int:
         return s.scalar(select(func.count(Image.id))) or 0
 
 
-@contextmanager
-def api_subprocess(settings: Settings) -> Iterator[tuple[str, int]]:
-    """`flatcell serve` as its own process (so its memory is its own); yields (URL, pid)."""
-    port = free_port()
-    env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir),
-           "FLATCELL_API_HOST": "127.0.0.1", "FLATCELL_API_PORT": str(port)}
-    env.pop("FLATCELL_DATABASE_URL", None)
-    log_path = settings.data_dir / "api.log"
-    with open(log_path, "w") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "cli", "serve"], env=env,
-                                stdout=subprocess.DEVNULL, stderr=log)
-        base = f"http://127.0.0.1:{port}"
-        try:
-            deadline = time.monotonic() + 60
-            while True:
-                try:
-                    if httpx.get(f"{base}/api/health", timeout=1).status_code == 200:
-                        break
-                except httpx.TransportError:
-                    pass
-                if proc.poll() is not None or time.monotonic() > deadline:
-                    raise RuntimeError(f"the API did not start: {last_lines(log_path)}")
-                time.sleep(0.1)
-            yield base, proc.pid
-        finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-
-
 def test_upload_memory_stays_flat(settings: Settings, keys: Keys, db: Database,
                                   store: Store) -> None:
     """The attacks of issue 13 against the real server, its peak resident memory read from
@@ -99,7 +63,10 @@ def test_upload_memory_stays_flat(settings: Settings, keys: Keys, db: Database,
     (190 MB: under it, every one refused as not an image), a 39-megapixel PNG of 0.3 MB (117 MB
     of pixels), a 20000×20000 bomb. Each stays within 100 MB of the idle server."""
     junk = os.urandom(MIB)
-    with api_subprocess(settings) as (base, pid), client(base, keys.supervisor) as c:
+    # `flatcell serve` as its own process, so its memory is its own
+    with api_server(settings.data_dir, start_timeout_s=60) as (base, proc), \
+            client(base, keys.supervisor) as c:
+        pid = proc.pid
         assert upload(c, ("warm.png", fabric_png(1))).status_code == 201  # imports, caches
         assert post_stream(c, multipart([("warm.bin", 1)], junk)).status_code == 422
         idle = rss(pid)
