@@ -38,26 +38,34 @@ def _queue(settings: Settings, kind: str, params: list[dict]) -> None:
     db.dispose()
 
 
-def claim_loop(data_dir: str, start_at: float) -> None:
-    """Child process: from start_at (epoch s), claim and finish jobs until none is left;
-    print latencies and the loop's own start and end (JSON), so start-up is not counted."""
-    settings = Settings(data_dir=Path(data_dir), _env_file=None)
+def claim_loop(data_dir: str, start_at: float, database_url: str | None = None) -> None:
+    """Child process: from start_at (epoch s), claim and finish jobs until none is left (a
+    shard also checks whether it ends its job); print the claim and finish latencies and the
+    loop's own start and end (JSON), so start-up is not counted."""
+    # an empty database_url is the data dir's SQLite file
+    settings = Settings(data_dir=Path(data_dir), database_url=database_url or "", _env_file=None)
     db = Database(settings)
     wid = f"bench-{os.getpid()}"
-    lat = []
+    lat, finishes = [], []
     time.sleep(max(0.0, start_at - time.time()))
     t_start = time.time()
     while True:
         t = time.perf_counter()
         with db.session(write=True) as s:
             job = service.claim(s, wid, lease_s=30)
-            job_id = job.id if job else None
+            job_id, shard = (job.id, job.parent_id is not None) if job else (None, False)
         lat.append(time.perf_counter() - t)
         if job_id is None:
             break
+        t = time.perf_counter()
         with db.session(write=True) as s:
             service.finish(s, job_id, wid, JobStatus.succeeded)
-    print(json.dumps({"lat": lat[:-1], "start": t_start, "end": time.time()}))
+            if shard:
+                service.finish_parent(s, job_id)
+        finishes.append(time.perf_counter() - t)
+    print(json.dumps({"lat": lat[:-1], "finishes": finishes, "start": t_start,
+                      "end": time.time()}))
+    db.dispose()
 
 
 def _claims(root: Path, workers: int, jobs: int) -> dict[str, Any]:

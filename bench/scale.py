@@ -18,7 +18,7 @@ import numpy as np
 
 from flatcell.config import Settings
 from flatcell.db.migrate import upgrade
-from flatcell.db.models import Job, JobStatus
+from flatcell.db.models import Job
 from flatcell.db.session import Database
 from flatcell.jobs import service
 
@@ -54,33 +54,6 @@ def _evaluate(settings: Settings, workers: int, seeds: int, shard: int) -> dict[
             "table2_trials": rows[0]["trials"] if rows else 0}
 
 
-def claim_loop(url: str, data_dir: str, start_at: float) -> None:
-    """Child process: from start_at, claim and finish shards until none is left; prints the
-    claim and finish latencies and its own start and end (JSON)."""
-    settings = Settings(data_dir=Path(data_dir), database_url=url, _env_file=None)
-    db = Database(settings)
-    wid = f"bench-{os.getpid()}"
-    claims, finishes = [], []
-    time.sleep(max(0.0, start_at - time.time()))
-    t_start = time.time()
-    while True:
-        t = time.perf_counter()
-        with db.session(write=True) as s:
-            job = service.claim(s, wid, lease_s=60)
-            job_id = job.id if job else None
-        claims.append(time.perf_counter() - t)
-        if job_id is None:
-            break
-        t = time.perf_counter()
-        with db.session(write=True) as s:
-            service.finish(s, job_id, wid, JobStatus.succeeded)
-            service.finish_parent(s, job_id)
-        finishes.append(time.perf_counter() - t)
-    print(json.dumps({"claims": claims[:-1], "finishes": finishes, "start": t_start,
-                      "end": time.time()}))
-    db.dispose()
-
-
 def _queue(settings: Settings, workers: int, shards: int) -> dict[str, Any]:
     db = Database(settings)
     with db.session(write=True) as s:
@@ -89,13 +62,13 @@ def _queue(settings: Settings, workers: int, shards: int) -> dict[str, Any]:
                                     shard_trials=1)[0]
         parent_id = parent.id
     start_at = time.time() + 8.0  # every child has imported and connected by then
-    code = (f"from bench.scale import claim_loop; claim_loop({settings.database_url!r}, "
-            f"{str(settings.data_dir)!r}, {start_at!r})")
+    code = (f"from bench.queue import claim_loop; claim_loop({str(settings.data_dir)!r}, "
+            f"{start_at!r}, {settings.database_url!r})")
     procs = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE)
              for _ in range(workers)]
     outs = [json.loads(p.communicate(timeout=600)[0]) for p in procs]
     wall = max(o["end"] for o in outs) - min(o["start"] for o in outs)
-    claims = np.array([x for o in outs for x in o["claims"]]) * 1000
+    claims = np.array([x for o in outs for x in o["lat"]]) * 1000
     finishes = np.array([x for o in outs for x in o["finishes"]]) * 1000
     with db.session() as s:
         status = s.get(Job, parent_id).status.value  # type: ignore[union-attr]
@@ -105,8 +78,8 @@ def _queue(settings: Settings, workers: int, shards: int) -> dict[str, Any]:
             "p50_claim_ms": round(float(np.percentile(claims, 50)), 2),
             "p95_claim_ms": round(float(np.percentile(claims, 95)), 2),
             "p95_finish_ms": round(float(np.percentile(finishes, 95)), 2),
-            "busiest_worker": max(len(o["claims"]) for o in outs),
-            "idlest_worker": min(len(o["claims"]) for o in outs)}
+            "busiest_worker": max(len(o["lat"]) for o in outs),
+            "idlest_worker": min(len(o["lat"]) for o in outs)}
 
 
 def run(quick: bool = False) -> dict[str, Any]:
