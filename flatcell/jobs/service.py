@@ -274,7 +274,9 @@ def finish_parent(session: Session, job_id: int,
     ``finalize``'s result. The parent row is locked first, so the last shard to finish does it
     exactly once, on PostgreSQL as on SQLite."""
     job = session.get(Job, job_id)
-    parent_id = job.parent_id if job is not None and job.parent_id is not None else job_id
+    if job is None or (job.parent_id is None and not job.shards):
+        return None  # an ordinary job: nothing to lock
+    parent_id = job.parent_id if job.parent_id is not None else job_id
     parent = session.scalar(select(Job).where(Job.id == parent_id).with_for_update())
     if parent is None or not parent.shards or parent.status.finished:
         return None
