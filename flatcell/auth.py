@@ -3,11 +3,12 @@ nothing)."""
 
 from __future__ import annotations
 
+import datetime as dt
 import hashlib
 import hmac
 import secrets
 
-from sqlalchemy import select
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from flatcell.db.models import Annotator, ApiKey, Role, utcnow
@@ -40,8 +41,8 @@ def create_key(session: Session, name: str, role: Role | str) -> tuple[Annotator
     return annotator, key
 
 
-def resolve_key(session: Session, key: str) -> Annotator | None:
-    """The annotator a live key belongs to, or None for a malformed, unknown or revoked key."""
+def live_key(session: Session, key: str) -> ApiKey | None:
+    """The row of a live key, or None for a malformed, unknown or revoked key."""
     parts = key.split("_", 2)
     if len(parts) != 3 or parts[0] != "fc":
         return None
@@ -50,7 +51,29 @@ def resolve_key(session: Session, key: str) -> Annotator | None:
         return None
     if not hmac.compare_digest(row.key_hash, hash_key(key)):
         return None
-    return row.annotator
+    return row
+
+
+def resolve_key(session: Session, key: str) -> Annotator | None:
+    """The annotator a live key belongs to, or None for a malformed, unknown or revoked key."""
+    row = live_key(session, key)
+    return None if row is None else row.annotator
+
+
+LAST_USED_EVERY_S = 60.0  # a key's last use is written at most this often (one write a minute)
+
+
+def last_use_stale(row: ApiKey, now: dt.datetime | None = None) -> bool:
+    """True when the key's recorded last use is missing or older than LAST_USED_EVERY_S."""
+    now = now or utcnow()
+    return row.last_used_at is None or \
+        (now - row.last_used_at).total_seconds() >= LAST_USED_EVERY_S
+
+
+def mark_used(session: Session, prefix: str, now: dt.datetime | None = None) -> None:
+    """Record that the key was used now."""
+    session.execute(update(ApiKey).where(ApiKey.prefix == prefix)
+                    .values(last_used_at=now or utcnow()))
 
 
 def revoke_key(session: Session, prefix: str) -> ApiKey:

@@ -2,20 +2,24 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Iterator
 from typing import Annotated
 
 from fastapi import Depends, FastAPI, HTTPException, Request, Security, status
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
+from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
 from backend.api.caches import LRU
 from backend.api.schemas import CandidatePublic
-from flatcell.auth import hash_key, resolve_key
+from flatcell.auth import hash_key, last_use_stale, live_key, mark_used, resolve_key
 from flatcell.config import Settings
 from flatcell.db.models import Annotator, Role
 from flatcell.db.session import Database
 from flatcell.storage import Store
+
+log = logging.getLogger(__name__)
 
 
 def get_settings(request: Request) -> Settings:
@@ -64,7 +68,17 @@ def resolve_key_cached(app: FastAPI, key: str) -> Annotator | None:
     """The key's owner, through the process's short-lived key cache."""
     def load() -> Annotator | None:
         with app.state.db.session() as session:
-            return resolve_key(session, key)
+            row = live_key(session, key)
+            if row is None:
+                return None
+            annotator, stale, prefix = row.annotator, last_use_stale(row), row.prefix
+        if stale:  # the keys page's "last used", written at most once a minute per key
+            try:
+                with app.state.db.session(write=True) as session:
+                    mark_used(session, prefix)
+            except SQLAlchemyError as exc:  # bookkeeping: the request goes on without it
+                log.warning("could not record the use of key %s: %s", prefix, exc)
+        return annotator
 
     return app.state.key_cache.get_or_load(hash_key(key), load)
 

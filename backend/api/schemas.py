@@ -146,6 +146,17 @@ class KeyCreated(BaseModel):
     prefix: str
 
 
+class KeyPublic(ORM):
+    """A key as the admin's keys page lists it: never the key itself, nor its hash."""
+
+    prefix: str
+    annotator: AnnotatorPublic
+    created_at: UTCDatetime
+    revoked_at: UTCDatetime | None
+    last_used_at: UTCDatetime | None = Field(
+        description="the last request with this key, to the minute; null: never used")
+
+
 class Health(BaseModel):
     status: str
     database: str
@@ -158,6 +169,14 @@ class JobCreate(BaseModel):
     params: dict = Field(default_factory=dict, description="the kind's parameters "
                          "(flatcell.jobs.params); an unknown or invalid one is a 422 naming it")
     priority: int = Field(0, ge=-100, le=100)
+
+
+class JobKindPublic(BaseModel):
+    kind: str
+    description: str
+    internal: bool = Field(description="queued by the system, not offered in forms")
+    params_schema: dict = Field(description="JSON schema of the kind's params, as POST "
+                                "/api/jobs validates them, every default filled in")
 
 
 class JobPublic(ORM):

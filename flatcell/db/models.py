@@ -104,6 +104,8 @@ class ApiKey(Base):
     key_hash: Mapped[str] = mapped_column(String(64))
     created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
     revoked_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+    # when a request last came with this key, to the minute (flatcell.auth.LAST_USED_EVERY_S)
+    last_used_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
 
     annotator: Mapped[Annotator] = relationship(back_populates="keys")
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, TypedDict, cast
+from typing import Annotated, ClassVar, Literal, TypedDict, cast
 
 from pydantic import (
     BaseModel,
@@ -25,6 +25,9 @@ Source = Literal["human", "oracle"]
 
 class _Params(BaseModel):
     model_config = ConfigDict(extra="forbid")
+    # True: queued by the system itself, not offered in the dashboard's "New job" form
+    # (GET /api/job-kinds still lists it, marked internal).
+    internal: ClassVar[bool] = False
 
 
 # Trials keep their seed in a 32-bit column (flatcell.seedlists.SEED_LIMIT): a job's seeds,
@@ -32,7 +35,9 @@ class _Params(BaseModel):
 SeedStart = Annotated[int, Field(ge=0, le=SEED_LIMIT - 1, description=(
     f"the first seed; the job's seeds are seed_start, seed_start + 1, …, all below {SEED_LIMIT}"))]
 # A policy name: a built-in, or learned/NAME@VERSION with options.
-PolicyName = Annotated[Text, Field(min_length=1, max_length=200)]
+# "format": "policy" tells forms (the dashboard's) to offer GET /api/policies.
+PolicyName = Annotated[Text, Field(min_length=1, max_length=200,
+                                   json_schema_extra={"format": "policy"})]
 
 
 def _seeds_fit(seed_start: int, n: int, what: str) -> None:

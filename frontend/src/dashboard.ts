@@ -1,12 +1,13 @@
 // The supervisor dashboard: jobs (live), the selected job's trials and steps, the 3D viewer,
 // evaluation tables and training curves.
-import { getJson } from "./api";
+import { getJson, postJson } from "./api";
 import { Curves } from "./curves";
 import { Evaluations } from "./evaluations";
 import { openStream } from "./events";
 import { errorMessage, headerHtml, when } from "./html";
 import { ANNOTATE } from "./routes";
-import { JobStore, jobSummary, pickJob, progressText, type Selection } from "./jobs";
+import { isActive, JobStore, jobSummary, pickJob, progressText, type Selection } from "./jobs";
+import { NewJob } from "./newjob";
 import { TrialView } from "./trialview";
 import type { JobPublic, ListOf, Me, UiConfig } from "./types";
 import { Viewer } from "./viewer";
@@ -15,7 +16,7 @@ const MAX_ROWS = 200;
 
 export function jobRow(): HTMLTableRowElement {
   const tr = document.createElement("tr");
-  tr.innerHTML = `<td class="id"></td><td class="kind"></td><td class="status"></td><td class="progress"><progress></progress><span class="progress-text"></span></td><td class="summary"></td><td class="created"></td>`;
+  tr.innerHTML = `<td class="id"></td><td class="kind"></td><td class="status"></td><td class="progress"><progress></progress><span class="progress-text"></span></td><td class="summary"></td><td class="created"></td><td class="actions"><button type="button" class="cancel" hidden>Cancel</button></td>`;
   return tr;
 }
 
@@ -37,6 +38,9 @@ export function fillRow(tr: HTMLTableRowElement, job: JobPublic): void {
   cell("summary").title = JSON.stringify(job.params);
   cell("created").textContent = when(job.created_at);
   cell("created").title = job.created_at;
+  const cancel = tr.querySelector<HTMLButtonElement>("button.cancel")!;
+  cancel.hidden = !isActive(job) || job.cancel_requested;
+  cancel.title = `Cancel job ${job.id}`;
 }
 
 export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout: () => void): () => void {
@@ -44,6 +48,7 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
     ${headerHtml(me, "dashboard", `<a id="nav-annotate" href="${ANNOTATE}">Annotate</a>`)}
     <main class="dashboard">
       <div class="col">
+        <section id="new-job-panel" class="panel"></section>
         <section id="jobs-panel" class="panel">
           <div class="section-head">
             <h2>Jobs</h2>
@@ -53,7 +58,7 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
           <p id="jobs-status" class="muted"></p>
           <div class="table-wrap jobs-wrap">
             <table id="jobs">
-              <thead><tr><th>ID</th><th>Kind</th><th>Status</th><th>Progress</th><th>Policy / fabric</th><th>Created</th></tr></thead>
+              <thead><tr><th>ID</th><th>Kind</th><th>Status</th><th>Progress</th><th>Policy / fabric</th><th>Created</th><th></th></tr></thead>
               <tbody></tbody>
             </table>
           </div>
@@ -75,6 +80,14 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
   const trialView = new TrialView(q("#trial"), cfg, (trialId, stepIndex) => void viewer.replay(trialId, stepIndex));
   const evaluations = new Evaluations(q("#evaluations"));
   const curves = new Curves(q("#curves"));
+  const newJob = new NewJob(q("#new-job-panel"), (job) => {
+    // The new job is shown at once and followed (a manual choice: a newer running job elsewhere
+    // does not take it over).
+    store.applyEvent(job);
+    renderJobs();
+    select({ id: job.id, manual: true });
+    rows.get(job.id)?.scrollIntoView?.({ block: "nearest" });
+  });
   const store = new JobStore();
   const rows = new Map<number, HTMLTableRowElement>();
   let selection: Selection | null = null;
@@ -145,11 +158,33 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
     reselect();
     if (job.status === "succeeded" && before?.status !== "succeeded") {
       if (job.kind === "evaluate") void evaluations.load();
-      if (job.kind === "train") void curves.load();
+      if (job.kind === "train") {
+        void curves.load();
+        void newJob.load(); // its policy is offered now
+      }
+    }
+  }
+
+  async function cancel(id: number, button: HTMLButtonElement): Promise<void> {
+    button.disabled = true;
+    try {
+      onJob(await postJson<JobPublic>(`/api/jobs/${id}/cancel`));
+      jobsStatus.classList.remove("error");
+    } catch (e) {
+      jobsStatus.textContent = `Cancel job ${id}: ${errorMessage(e)}`;
+      jobsStatus.classList.add("error");
+    } finally {
+      button.disabled = false;
     }
   }
 
   tbody.addEventListener("click", (ev) => {
+    const button = (ev.target as HTMLElement).closest<HTMLButtonElement>("button.cancel");
+    if (button) {
+      const id = Number(button.closest<HTMLElement>("tr[data-job-id]")!.dataset.jobId);
+      void cancel(id, button);
+      return;
+    }
     const tr = (ev.target as HTMLElement).closest<HTMLElement>("tr[data-job-id]");
     if (tr) select({ id: Number(tr.dataset.jobId), manual: true });
   });
@@ -172,6 +207,7 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
   void viewer.start();
   void evaluations.load();
   void curves.load();
+  void newJob.load();
 
   return () => {
     closeEvents();

@@ -70,6 +70,14 @@ export interface JobPublic {
   result: Record<string, unknown> | null;
 }
 
+/** GET /api/job-kinds: a kind and the JSON schema of its params. */
+export interface JobKind {
+  kind: string;
+  description: string;
+  internal: boolean;
+  params_schema: Record<string, unknown>;
+}
+
 export interface StepPublic {
   id: number;
   index: number;

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request
 from sqlalchemy import select
+from sqlalchemy.orm import selectinload
 
 from backend.api.deps import Admin, DatabaseDep, ReadSession
 from backend.api.errors import errors
 from backend.api.params import NamePath
-from backend.api.schemas import AnnotatorPublic, KeyCreate, KeyCreated, ListOf
+from backend.api.schemas import AnnotatorPublic, KeyCreate, KeyCreated, KeyPublic, ListOf
 from flatcell.auth import create_key, revoke_key
-from flatcell.db.models import Annotator
+from flatcell.db.models import Annotator, ApiKey
 
 router = APIRouter(prefix="/admin", tags=["admin"])
 
@@ -22,6 +23,15 @@ def new_key(db: DatabaseDep, _: Admin, body: KeyCreate) -> KeyCreated:
         annotator, key = create_key(session, body.name, body.role)
         return KeyCreated(annotator=AnnotatorPublic.model_validate(annotator), key=key,
                           prefix=key.split("_")[1])
+
+
+@router.get("/keys", response_model=ListOf[KeyPublic])
+def list_keys(session: ReadSession, _: Admin) -> object:
+    """Every key, newest first: its prefix, owner and role, when it was created, last used
+    (to the minute) and revoked."""
+    rows = list(session.scalars(select(ApiKey).options(selectinload(ApiKey.annotator))
+                                .order_by(ApiKey.id.desc())))
+    return ListOf[KeyPublic](data=[KeyPublic.model_validate(r) for r in rows], count=len(rows))
 
 
 @router.post("/keys/{prefix}/revoke", status_code=204)

@@ -31,6 +31,7 @@ from backend.api.params import IdPath, Offset, TextFilter
 from backend.api.routes.viewer import is_alive, viewer_path
 from backend.api.schemas import (
     JobCreate,
+    JobKindPublic,
     JobPublic,
     ListOf,
     StepPublic,
@@ -41,6 +42,7 @@ from backend.api.schemas import (
 from flatcell.db.models import Annotator, Job, JobStatus, Step, Trial, WorkerRow, utcnow
 from flatcell.errors import NotFound
 from flatcell.jobs import service
+from flatcell.jobs.params import KINDS
 
 router = APIRouter(tags=["jobs"])
 EVENT_POLL_S = 0.25
@@ -52,6 +54,26 @@ def step_public(step: Step) -> StepPublic:
         "before_url": f"/api/steps/{step.id}/before.png",
         "after_url": f"/api/steps/{step.id}/after.png" if step.after_sha else None,
         "replay": step.replay_file is not None})
+
+
+def params_schema(model: type) -> dict:
+    """The params' JSON schema with the defaults that come from factories filled in."""
+    schema = model.model_json_schema()  # type: ignore[attr-defined]
+    for name, field in model.model_fields.items():  # type: ignore[attr-defined]
+        prop = schema.get("properties", {}).get(name)
+        if prop is not None and "default" not in prop and not field.is_required():
+            prop["default"] = field.get_default(call_default_factory=True)
+    return schema
+
+
+@router.get("/job-kinds", response_model=ListOf[JobKindPublic])
+def job_kinds(_: JobClient) -> object:
+    """Every job kind with the JSON schema of its params (the dashboard's "New job" form is
+    generated from these); policy fields carry "format": "policy"."""
+    data = [JobKindPublic(kind=kind, description=(model.__doc__ or "").strip(),
+                          internal=model.internal, params_schema=params_schema(model))
+            for kind, model in sorted(KINDS.items())]
+    return ListOf[JobKindPublic](data=data, count=len(data))
 
 
 @router.post("/jobs", status_code=202, response_model=JobPublic)
