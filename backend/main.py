@@ -31,6 +31,7 @@ from backend.api.routes import (
 )
 from backend.api.schemas import CandidatePublic
 from backend.api.security import SecurityHeaders
+from backend.api.suggest import Suggester
 from flatcell import __version__
 from flatcell.config import Settings, get_settings
 from flatcell.db.models import Annotator
@@ -57,6 +58,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.gc = periodic_gc(settings, app.state.db, app.state.store)  # GC_INTERVAL_S
+        app.state.suggester.warm()
         async with httpx.AsyncClient(timeout=10.0) as client:  # the viewer proxy's
             app.state.http = client
             yield
@@ -71,6 +73,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.store = Store(settings.data_dir)
     app.state.key_cache = LRU[str, Annotator | None](maxsize=1024, ttl_s=KEY_TTL_S)
     app.state.candidate_cache = LRU[int, list[CandidatePublic]](maxsize=4096)
+    app.state.suggester = Suggester(settings, app.state.db, app.state.store)  # pre-annotation
     # The last added runs first: security headers go on every answer, the 413 included.
     app.add_middleware(BodyLimit, max_bytes=settings.max_json_bytes)  # 413: http.py
     app.add_middleware(SecurityHeaders)  # CSP, framing, nosniff, referrer: security.py

@@ -85,6 +85,9 @@ class Settings(BaseSettings):
     # Annotation.
     labels_per_image: int = Field(1, ge=1, le=20)
     lease_seconds: int = Field(300, ge=1)
+    # Pre-annotation: a learned policy (learned/NAME@VERSION) whose pair the annotate page
+    # shows as a suggestion (Enter accepts it); empty: no suggestions.
+    suggester: str = Field("", max_length=200)
 
     @model_validator(mode="after")
     def _default_database(self) -> Settings:

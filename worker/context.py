@@ -35,6 +35,9 @@ class JobContext:
     get_cell: Callable[[], Cell]
     viewer: Any = None  # flatcell.cell.Viewer of the worker, if it hosts one
     job_kind: str = ""
+    # Run the urgent internal jobs waiting (executed labels), restoring the cell after: the
+    # worker sets it for ordinary jobs; jobs call `between` where the cell may be borrowed.
+    urgent: Callable[[], None] | None = None
     cancelled: threading.Event = field(default_factory=threading.Event)
     lost: threading.Event = field(default_factory=threading.Event)
 
@@ -44,6 +47,13 @@ class JobContext:
             raise LeaseLost(f"job {self.job_id} was taken over by another worker")
         if self.cancelled.is_set():
             raise Cancelled(f"job {self.job_id} was cancelled")
+
+    def between(self) -> None:
+        """A safe point between operations: the cell holds nothing a snapshot would not keep,
+        so a waiting urgent job (an executed label) may borrow it now."""
+        self.check()
+        if self.urgent is not None:
+            self.urgent()
 
     def cell(self) -> Cell:
         """The worker's cell (made once per worker, reused across jobs and fabrics)."""

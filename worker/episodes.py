@@ -140,6 +140,8 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
                 s.add(step)
         except IntegrityError:
             raise LeaseLost(f"step {t.index} of trial {trial.id} was already written") from None
+        if t.ok and t.next_seen is not None and t.next_seen.coverage < SUCCESS_COVERAGE:
+            ctx.between()  # an urgent job may borrow the cell before the next operation
     with ctx.db.session(write=True) as s:
         row = s.get(Trial, trial.id)
         assert row is not None

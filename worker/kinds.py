@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from flatcell.annotation.service import record_oracle_label
-from flatcell.db.models import EvaluationRow, Job, SeedList, Trial
+from flatcell.db.models import Annotation, AnnotationSource, EvaluationRow, Job, SeedList, Trial
 from flatcell.errors import InvalidInput
 from flatcell.evaluation import trial_figures
 from flatcell.images import encode_png
@@ -15,6 +15,7 @@ from flatcell.ingest import ingest
 from flatcell.jobs.service import finished_trials, set_progress
 from worker.context import JobContext
 from worker.episodes import TrialSpec, policy_for, run_trial
+from worker.labels import run_execute_label
 
 
 def run_generate(ctx: JobContext, job: Job, *, label: bool = False) -> dict:
@@ -22,9 +23,9 @@ def run_generate(ctx: JobContext, job: Job, *, label: bool = False) -> dict:
     p = job.params
     cell = ctx.cell()
     oracle = policy_for(ctx, "oracle") if label else None
-    added = 0
+    added = labelled = 0
     for i in range(job.progress_done, p["count"]):
-        ctx.check()
+        ctx.between()
         seed = p["seed_start"] + i
         obs = cell.reset(seed, p["fabric"], p["tier"])
         choice = oracle.oracle.choose(obs) if oracle is not None else None  # type: ignore[attr-defined]
@@ -33,9 +34,18 @@ def run_generate(ctx: JobContext, job: Job, *, label: bool = False) -> dict:
                                     source="sim", name=f"sim-{p['fabric']}-{p['tier']}-{seed}",
                                     fabric_code=p["fabric"], full_area_px=cell.full_area_px)
             added += created
+            if image.sim_seed is None:  # its start, to execute labels from (worker/labels.py)
+                image.sim_seed, image.sim_fabric, image.sim_tier = seed, p["fabric"], p["tier"]
             if choice is not None:
-                record_oracle_label(s, image, choice.action.left, choice.action.right)
+                had = s.scalar(select(func.count(Annotation.id)).where(
+                    Annotation.image_id == image.id, Annotation.source == AnnotationSource.oracle,
+                    Annotation.undone_at.is_(None)))
+                if record_oracle_label(s, image, choice.action.left, choice.action.right) \
+                        is not None and not had:
+                    labelled += 1
             set_progress(s, job.id, i + 1)
+    if label:  # an image already in the queue (a generate job's) is labelled all the same
+        return {"images_added": added, "labels_added": labelled}
     return {"images_added": added}
 
 
@@ -48,7 +58,7 @@ def _trial_loop(ctx: JobContext, job: Job, specs: list[TrialSpec]) -> list[Trial
         specs = [sp for sp in specs if first <= sp.index < end]
     trials = []
     for n, spec in enumerate(specs):
-        ctx.check()
+        ctx.between()
         trials.append(run_trial(ctx, owner, spec))
         with ctx.db.session(write=True) as s:
             set_progress(s, job.id, n + 1)
@@ -181,4 +191,5 @@ RUNNERS = {
     "flatten": run_flatten,
     "collect": run_collect,
     "evaluate": run_evaluate,
+    "execute-label": run_execute_label,
 }

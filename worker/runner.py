@@ -18,12 +18,13 @@ import uuid
 
 from sqlalchemy import delete
 
-from flatcell.cell import Cell, Viewer
+from flatcell.cell import Cell, Snapshots, Viewer
 from flatcell.config import Settings
 from flatcell.db.models import JobStatus, WorkerRow, utcnow
 from flatcell.db.session import Database
 from flatcell.errors import FlatcellError
 from flatcell.jobs import service
+from flatcell.jobs.params import INTERNAL_KINDS
 from flatcell.storage import Store
 from worker.cells import make_cell, make_viewer
 from worker.context import Cancelled, JobContext, LeaseLost
@@ -155,10 +156,42 @@ class Worker:
             except Exception:  # a busy database: try again at the next beat
                 log.exception("heartbeat failed")
 
-    def run_job(self, job_id: int) -> JobStatus:
+    def _urgent_kinds(self) -> tuple[str, ...]:
+        kinds = tuple(k for k in INTERNAL_KINDS if self.kinds is None or k in self.kinds)
+        return kinds if self.settings.cell == "sim" else ()
+
+    def run_urgent(self, outer: JobContext) -> None:
+        """Between two operations of ``outer``: run the urgent internal jobs waiting (executed
+        labels, each one operation), then put the cell back as it was (its snapshot), so a
+        label lands within seconds even while this worker runs a long job."""
+        kinds = self._urgent_kinds()
+        if not kinds:
+            return
+        with self.db.session() as s:
+            if not service.urgent_waiting(s, kinds):
+                return
+        cell = self._cell
+        snap = cell.snapshot() if isinstance(cell, Snapshots) else None
+        try:
+            while True:
+                with self.db.session(write=True) as s:
+                    job = service.claim(s, self.id, lease_s=max(self.lease_s, 30.0), kinds=kinds)
+                    job_id = job.id if job else None
+                if job_id is None:
+                    break
+                self.run_job(job_id, inline=True)
+        finally:
+            if snap is not None and isinstance(cell, Snapshots):
+                cell.restore(snap)
+            outer.cell()  # its frame hook (cancel, viewer) again
+            self._register(outer.job_id)
+
+    def run_job(self, job_id: int, *, inline: bool = False) -> JobStatus:
         ctx = JobContext(db=self.db, settings=self.settings, store=self.store,
                          worker_id=self.id, job_id=job_id, get_cell=self.cell,
-                         viewer=self.viewer)
+                         viewer=None if inline else self.viewer)
+        if not inline:
+            ctx.urgent = lambda: self.run_urgent(ctx)
         self._register(job_id)
         done = threading.Event()
         beat = threading.Thread(target=self._heartbeat, args=(ctx, done), daemon=True)
@@ -187,7 +220,8 @@ class Worker:
         with self.db.session(write=True) as s:
             if service.finish(s, job_id, self.id, status, error=error, result=result):
                 service.finish_parent(s, job_id, finalize_sharded)
-        self._register(None)
-        ctx.view("show_status", job_id=None)
+        if not inline:
+            self._register(None)
+            ctx.view("show_status", job_id=None)
         log.info("job %s %s", job_id, status.value)
         return status

@@ -68,12 +68,23 @@ class UploadedImage(ImagePublic):
     created: bool = Field(description="false when the same bytes were uploaded before")
 
 
+class SuggestionPublic(BaseModel):
+    """A policy's pair for the image (pre-annotation): Enter accepts it."""
+
+    policy: Text = Field(min_length=1, max_length=200,
+                         description="the suggesting policy, learned/NAME@VERSION")
+    left_candidate_id: Id
+    right_candidate_id: Id
+
+
 class Task(BaseModel):
     """One leased image to label."""
 
     lease_token: str
     lease_expires_at: UTCDatetime
     image: ImageWithCandidates
+    suggestion: SuggestionPublic | None = Field(
+        None, description="the suggester policy's pair (FLATCELL_SUGGESTER), if one is set")
 
 
 class ProgressPublic(BaseModel):
@@ -99,6 +110,9 @@ class LabelRequest(BaseModel):
     right_candidate_id: Id
     lead_time_s: float | None = Field(None, ge=0, le=86400,
                                       description="seconds the image was on screen")
+    suggestion: SuggestionPublic | None = Field(
+        None, description="the suggestion the page showed: the label records its policy and "
+        "whether it was accepted, moved or replaced")
 
 
 class SkipRequest(BaseModel):
@@ -123,11 +137,60 @@ class AnnotationPublic(ORM):
     undone_at: UTCDatetime | None
     review: Review
     review_note: str | None
+    suggested_by: str | None = None
+    suggestion_outcome: str | None = Field(None, description="accepted, moved (each changed "
+                                           "point within 1.5 candidate spacings) or replaced")
+    suggestion_moved_px: float | None = None
+    execution_url: str | None = Field(None, description="where the label's execution on the "
+                                      "simulated cell appears (labels on simulated images)")
+
+
+class ExecutionPublic(BaseModel):
+    """A label carried out on the simulated cell from its image's start (one operation)."""
+
+    annotation_id: int
+    image_id: int
+    status: str = Field(description="queued, running, done or failed")
+    coverage_before: float | None
+    coverage_after: float | None
+    reward: float | None
+    stop_reason: str | None
+    error: str | None
+    created_at: UTCDatetime
+    finished_at: UTCDatetime | None
+    before_url: str | None
+    after_url: str | None
+
+
+class LabellerPublic(BaseModel):
+    """One demonstrator's figures (the dashboard's labellers panel)."""
+
+    annotator: AnnotatorPublic
+    labels: int
+    skips: int
+    median_lead_time_s: float | None
+    shared_images: int = Field(description="their labelled images another person labelled too")
+    pair_agreement: float | None = Field(description="of those, the share where both chose "
+                                         "exactly the same candidate pair")
+    mean_point_distance_px: float | None = Field(description="mean distance of their points "
+                                                 "from the other labellers' on those images")
+    oracle_images: int = Field(description="their labelled images the simulation oracle labelled")
+    oracle_agreement: float | None
+    oracle_distance_px: float | None
+    executed: int = Field(description="their labels executed on the simulated cell")
+    mean_reward: float | None
+    suggested: int = Field(description="labels made with a policy's suggestion shown")
+    accepted: int
+    moved: int
+    replaced: int
+    mean_moved_px: float | None
+
 
 
 class UndoResponse(BaseModel):
     undone: AnnotationPublic
     task: Task | None
+    progress: ProgressPublic | None = Field(None, description="your counts after the undo")
 
 
 class ReviewRequest(BaseModel):

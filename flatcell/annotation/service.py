@@ -7,6 +7,7 @@ import secrets
 from dataclasses import dataclass
 from typing import Any, cast
 
+import numpy as np
 from sqlalchemy import CursorResult, and_, func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
@@ -18,12 +19,26 @@ from flatcell.db.models import (
     Annotator,
     Candidate,
     Image,
+    LabelExecution,
     Review,
     Role,
     Side,
     utcnow,
 )
 from flatcell.errors import Conflict, InvalidInput, NotFound
+from flatcell.jobs.service import queue_internal
+
+EXECUTE_KIND = "execute-label"
+MOVED_WITHIN_SPACINGS = 1.5  # a changed point this close to the suggested one was "moved"
+
+
+@dataclass(frozen=True)
+class Suggested:
+    """The pair a policy suggested for an image, as the page showed it."""
+
+    policy: str
+    left_candidate_id: int
+    right_candidate_id: int
 
 
 def _open_for(annotator: Annotator, labels_per_image: int):  # type: ignore[no-untyped-def]
@@ -146,29 +161,88 @@ def submit_label(
     left_candidate_id: int,
     right_candidate_id: int,
     lead_time_s: float | None = None,
+    suggestion: Suggested | None = None,
+    spacing_px: float = 12.0,
 ) -> Annotation:
-    """Record a two-point label; both points must be this image's candidates, one per side."""
+    """Record a two-point label; both points must be this image's candidates, one per side.
+
+    With ``suggestion`` (the pair a policy pre-annotated) the label records the policy and
+    whether the demonstrator accepted, moved or replaced it. A label on a simulated image
+    queues its execution on the simulated cell (an urgent execute-label job)."""
     image = _leased_image(session, annotator, lease_token)
-    rows = {
-        c.id: c
-        for c in session.scalars(
-            select(Candidate).where(Candidate.id.in_([left_candidate_id, right_candidate_id]))
-        )
-    }
-    for want, cid in ((Side.left, left_candidate_id), (Side.right, right_candidate_id)):
-        cand = rows.get(cid)
-        if cand is None or cand.image_id != image.id:
-            raise InvalidInput(f"candidate {cid} is not a candidate of image {image.id}")
-        if cand.side != want:
-            raise InvalidInput(
-                f"the {want.value} point must be a {want.value} candidate; "
-                f"candidate {cid} is on the {cand.side.value} side"
-            )
-    return _record(session, Annotation(
+    pairs = [("", left_candidate_id, right_candidate_id)]
+    if suggestion is not None:
+        pairs.append(("suggested ", suggestion.left_candidate_id, suggestion.right_candidate_id))
+    ids = [cid for _, a, b in pairs for cid in (a, b)]
+    rows = {c.id: c for c in session.scalars(select(Candidate).where(Candidate.id.in_(ids)))}
+    for what, left_id, right_id in pairs:
+        for want, cid in ((Side.left, left_id), (Side.right, right_id)):
+            cand = rows.get(cid)
+            if cand is None or cand.image_id != image.id:
+                raise InvalidInput(f"{what}candidate {cid} is not a candidate of image "
+                                   f"{image.id}")
+            if cand.side != want:
+                raise InvalidInput(
+                    f"the {what}{want.value} point must be a {want.value} candidate; "
+                    f"candidate {cid} is on the {cand.side.value} side"
+                )
+    annotation = Annotation(
         image_id=image.id, annotator_id=annotator.id, kind=AnnotationKind.label,
         source=AnnotationSource.human, left_candidate_id=left_candidate_id,
         right_candidate_id=right_candidate_id, lead_time_s=_lead_time(image, lead_time_s),
-    ), image)
+    )
+    if suggestion is not None:
+        outcome, moved = suggestion_outcome(
+            (rows[suggestion.left_candidate_id], rows[suggestion.right_candidate_id]),
+            (rows[left_candidate_id], rows[right_candidate_id]), spacing_px)
+        annotation.suggested_by = suggestion.policy
+        annotation.suggested_left_id = suggestion.left_candidate_id
+        annotation.suggested_right_id = suggestion.right_candidate_id
+        annotation.suggestion_outcome = outcome
+        annotation.suggestion_moved_px = moved
+    sim_start = image.sim_seed is not None
+    _record(session, annotation, image)
+    if sim_start:
+        queue_execution(session, annotation)
+    return annotation
+
+
+def suggestion_outcome(suggested: tuple[Candidate, Candidate], chosen: tuple[Candidate, Candidate],
+                       spacing_px: float) -> tuple[str, float]:
+    """accepted (the same pair), moved (each changed point within 1.5 spacings of the
+    suggested one) or replaced; and the mean distance of the two points from it (px)."""
+    d = [float(np.hypot(s.x - c.x, s.y - c.y)) for s, c in zip(suggested, chosen, strict=True)]
+    moved = round(sum(d) / 2, 3)
+    if max(d) == 0:
+        return "accepted", 0.0
+    if max(d) <= MOVED_WITHIN_SPACINGS * spacing_px:
+        return "moved", moved
+    return "replaced", moved
+
+
+def queue_execution(session: Session, annotation: Annotation) -> LabelExecution:
+    """The label's execution row and its urgent execute-label job, in the label's transaction."""
+    job = queue_internal(session, EXECUTE_KIND, {"annotation_id": annotation.id},
+                         created_by=annotation.annotator_id)
+    row = LabelExecution(annotation=annotation, job_id=job.id, status="queued")
+    session.add(row)
+    session.flush()
+    return row
+
+
+def execution_of(session: Session, user: Annotator, annotation_id: int) -> LabelExecution:
+    """The execution of a label: a demonstrator sees only their own labels' (another's reads
+    as missing); supervisors and admins see all."""
+    row = session.scalar(select(LabelExecution).where(
+        LabelExecution.annotation_id == annotation_id))
+    annotation = session.get(Annotation, annotation_id)
+    if annotation is None or (user.role == Role.demonstrator
+                              and annotation.annotator_id != user.id):
+        raise NotFound(f"annotation {annotation_id} does not exist")
+    if row is None:
+        raise NotFound(f"annotation {annotation_id} was not executed: only labels on simulated "
+                       "images (with a stored start) are")
+    return row
 
 
 def skip(

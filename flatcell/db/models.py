@@ -136,6 +136,11 @@ class Image(Base):
     leased_by: Mapped[int | None] = mapped_column(ForeignKey("annotators.id"))
     lease_started_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
     lease_expires_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+    # A simulated start (generate and label-oracle jobs): the cell resets to it again to
+    # execute a submitted label (the execute-label job kind). None for camera images.
+    sim_seed: Mapped[int | None] = mapped_column(Integer)
+    sim_fabric: Mapped[str | None] = mapped_column(String(4))
+    sim_tier: Mapped[str | None] = mapped_column(String(16))
 
     candidates: Mapped[list[Candidate]] = relationship(
         back_populates="image", order_by="Candidate.id", cascade="all, delete-orphan"
@@ -195,11 +200,46 @@ class Annotation(Base):
     review: Mapped[Review] = mapped_column(_enum(Review, "review"), default=Review.pending)
     review_note: Mapped[str | None] = mapped_column(Text)
     reviewed_by: Mapped[int | None] = mapped_column(ForeignKey("annotators.id"))
+    # Pre-annotation: the policy whose pair the page showed (learned/NAME@V), that pair, and
+    # what the demonstrator did with it: accepted, moved (each changed point within 1.5
+    # candidate spacings) or replaced; the mean distance of the two points from it in px.
+    suggested_by: Mapped[str | None] = mapped_column(String(200))
+    suggested_left_id: Mapped[int | None] = mapped_column(ForeignKey("candidates.id"))
+    suggested_right_id: Mapped[int | None] = mapped_column(ForeignKey("candidates.id"))
+    suggestion_outcome: Mapped[str | None] = mapped_column(String(16))
+    suggestion_moved_px: Mapped[float | None] = mapped_column(Float)
 
     image: Mapped[Image] = relationship()
     annotator: Mapped[Annotator] = relationship(foreign_keys=[annotator_id])
     left: Mapped[Candidate | None] = relationship(foreign_keys=[left_candidate_id])
     right: Mapped[Candidate | None] = relationship(foreign_keys=[right_candidate_id])
+    execution: Mapped[LabelExecution | None] = relationship(back_populates="annotation")
+
+
+class LabelExecution(Base):
+    """A submitted label carried out on the simulated cell from its image's start (one
+    operation, by an execute-label job): what the pull did, for the demonstrator and for
+    weighting or filtering demonstrations by outcome."""
+
+    __tablename__ = "label_executions"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    annotation_id: Mapped[int] = mapped_column(
+        ForeignKey("annotations.id", ondelete="CASCADE"), unique=True)
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id", ondelete="SET NULL"))
+    status: Mapped[str] = mapped_column(String(16), default="queued")  # running, done, failed
+    action_px: Mapped[list | None] = mapped_column(JSON)
+    before_sha: Mapped[str | None] = mapped_column(String(64))
+    after_sha: Mapped[str | None] = mapped_column(String(64))
+    coverage_before: Mapped[float | None] = mapped_column(Float)
+    coverage_after: Mapped[float | None] = mapped_column(Float)
+    reward: Mapped[float | None] = mapped_column(Float)
+    stop_reason: Mapped[str | None] = mapped_column(String(16))
+    error: Mapped[str | None] = mapped_column(Text)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
+    finished_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+
+    annotation: Mapped[Annotation] = relationship(back_populates="execution")
 
 
 

@@ -217,6 +217,18 @@ class TrainParams(_Params):
         return v
 
 
+class ExecuteLabelParams(_Params):
+    """Internal (queued by the annotation service, never by clients): carry out a submitted
+    label on the simulated cell from its image's start, one operation."""
+
+    internal: ClassVar[bool] = True
+    annotation_id: int = Field(ge=1, le=2**63 - 1)
+
+
+# Kinds only the core queues (POST /api/jobs refuses them); workers run them first.
+INTERNAL_KINDS: dict[str, type[_Params]] = {"execute-label": ExecuteLabelParams}
+
+
 KINDS: dict[str, type[_Params]] = {
     "train": TrainParams,
     "generate": GenerateParams,

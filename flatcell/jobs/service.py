@@ -36,7 +36,7 @@ from flatcell.db.models import (
 )
 from flatcell.errors import Conflict, Forbidden, InvalidInput, NotFound
 from flatcell.fields import INT32_MAX
-from flatcell.jobs.params import LEARNED_PREFIX, parse_learned, validate_params
+from flatcell.jobs.params import INTERNAL_KINDS, LEARNED_PREFIX, parse_learned, validate_params
 
 
 def request_hash(kind: str, params: dict) -> str:
@@ -104,6 +104,9 @@ def create_job(session: Session, kind: str, params: dict, *, created_by: Annotat
     A flatten, collect or evaluate job of more than ``shard_trials`` trials is queued as
     shards of that many trials (child jobs any worker claims); the parent is never claimed and
     finishes with its last shard (`finish_parent`)."""
+    if kind in INTERNAL_KINDS:
+        raise InvalidInput(f"{kind} jobs are queued by flatcell itself (a submitted label on a "
+                           "simulated image queues one); clients cannot create them")
     clean = validate_params(kind, params)
     if priority > NORMAL_PRIORITY and not sees_all_jobs(created_by):
         assert created_by is not None
@@ -146,6 +149,30 @@ def create_job(session: Session, kind: str, params: dict, *, created_by: Annotat
             raise
         return existing, False
     return job, True
+
+
+URGENT_PRIORITY = 100  # internal jobs: a worker runs them before, and between, any other work
+
+
+def queue_internal(session: Session, kind: str, params: dict, *,
+                   created_by: int | None = None) -> Job:
+    """Queue a job of an internal kind (flatcell.jobs.params.INTERNAL_KINDS) at the urgent
+    priority: workers claim it first, and a busy worker runs it between two operations."""
+    clean = INTERNAL_KINDS[kind].model_validate(params).model_dump(mode="json")
+    job = Job(kind=kind, params=clean, request_hash=request_hash(kind, clean),
+              created_by=created_by, priority=URGENT_PRIORITY, progress_total=1,
+              status=JobStatus.queued)
+    session.add(job)
+    session.flush()
+    return job
+
+
+def urgent_waiting(session: Session, kinds: tuple[str, ...]) -> bool:
+    """Is an internal job queued (a cheap read, before a worker takes the write lock)?"""
+    return session.scalar(select(Job.id).where(Job.status == JobStatus.queued,
+                                               Job.kind.in_(kinds),
+                                               Job.cancel_requested.is_(False)).limit(1)) \
+        is not None
 
 
 def _shard(session: Session, job: Job, size: int) -> None:

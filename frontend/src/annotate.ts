@@ -1,15 +1,21 @@
 // The annotate page: one leased image, two clicks (left green, right red), Enter to submit.
-import { ApiError, loadImage, postJson } from "./api";
+import { ApiError, getJson, loadImage, postJson } from "./api";
 import { headerHtml } from "./html";
 import { actionFor, type Mode, SKIP_REASONS } from "./keys";
+import { type Execution, GIVE_UP_MS, isFinal, pollDelay, resultLine, rewardTone, type Suggestion, suggestionState } from "./labelresult";
 import * as sel from "./selection";
 import { css } from "./stepdraw";
 import type { Candidate, Me, NextResponse, Progress, Task, UiConfig } from "./types";
 
 const ZOOM = 3; // images drawn at three times their size (a 256-px image at 768 px)
+const EMPTY_POLL_MS = 3000; // "Nothing left": look for new images this often
+
+interface SuggestedTask extends Task {
+  suggestion?: Suggestion | null;
+}
 
 interface Loaded {
-  task: Task;
+  task: SuggestedTask;
   img: HTMLImageElement;
 }
 
@@ -22,6 +28,7 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
     <main class="annotate">
       <canvas id="view" width="${side}" height="${side}" tabindex="0" aria-label="fabric image"></canvas>
       <aside>
+        <p class="hint" id="arms">Left arm: green points, left of the dashed line · right arm: red, right of it. A good pair sits on flat cloth either side of the worst fold, so pulling apart opens it.</p>
         <p id="status" role="status">Loading…</p>
         <div id="skipbar" hidden>
           <p>Skip because:</p>
@@ -33,10 +40,15 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
           <button id="back" type="button">Undo (Backspace)</button>
           <button id="skip" type="button">Skip (S)</button>
         </div>
+        <section id="result" class="label-result" hidden aria-live="polite">
+          <h3>Your last label, executed</h3>
+          <div class="thumbs"><img id="result-before" alt="before"><span>→</span><img id="result-after" alt="after"></div>
+          <p id="result-line"></p>
+        </section>
         <dl class="help">
           <dt>Click</dt><dd>left point (green), then right point (red); snaps to the nearest candidate</dd>
           <dt>Enter</dt><dd>submit and go to the next image</dd>
-          <dt>Backspace</dt><dd>remove the last point; with none, undo the last submission</dd>
+          <dt>Backspace</dt><dd>remove the last point; with none, undo the last submission (its points come back)</dd>
           <dt>S</dt><dd>skip with a reason</dd>
           <dt>Arrows, Space</dt><dd>move the cursor between candidates and pick one</dd>
         </dl>
@@ -47,6 +59,11 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
   const status = root.querySelector<HTMLElement>("#status")!;
   const counts = root.querySelector<HTMLElement>("#counts")!;
   const skipbar = root.querySelector<HTMLElement>("#skipbar")!;
+  const resultBox = root.querySelector<HTMLElement>("#result")!;
+  const resultLineEl = root.querySelector<HTMLElement>("#result-line")!;
+  const resultBefore = root.querySelector<HTMLImageElement>("#result-before")!;
+  const resultAfter = root.querySelector<HTMLImageElement>("#result-after")!;
+  const buttons = ["#submit", "#back", "#skip"].map((q) => root.querySelector<HTMLButtonElement>(q)!);
 
   let current: Loaded | null = null;
   let next: Promise<Loaded | null> | null = null;
@@ -55,6 +72,10 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
   let shownAt = performance.now();
   let mode: Mode = "label";
   let busy = false;
+  let suggestion: Suggestion | null = null;
+  let emptyTimer: number | undefined;
+  let resultFor = 0; // the annotation whose result is shown or awaited
+  let mounted = true;
 
   const say = (text: string, error = false) => {
     status.textContent = text;
@@ -79,15 +100,82 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
     next = current ? fetchTask([current.task.image.id]).catch(() => null) : null;
   }
 
-  function show(loaded: Loaded | null): void {
+  function show(loaded: Loaded | null, points: sel.Selection = sel.empty): void {
     current = loaded;
-    selection = sel.empty;
+    selection = points;
     cursor = null;
     shownAt = performance.now();
+    suggestion = loaded?.task.suggestion ?? null;
+    if (suggestion && sel.isEmpty(points) && loaded) {
+      const byId = new Map(loaded.task.image.candidates.map((c) => [c.id, c]));
+      const l = byId.get(suggestion.left_candidate_id);
+      const r = byId.get(suggestion.right_candidate_id);
+      if (l && r) selection = { left: l, right: r, last: "right" };
+      else suggestion = null;
+    }
     canvas.dataset.imageId = loaded ? String(loaded.task.image.id) : "";
-    if (!loaded) say("Nothing left to label. Thank you!");
+    canvas.dataset.suggested = suggestion ? "true" : "";
+    for (const b of buttons) b.disabled = !loaded && b.id !== "back";
+    window.clearTimeout(emptyTimer);
+    if (!loaded) {
+      say("Nothing left to label. Thank you! New images will appear here as they arrive.");
+      emptyTimer = window.setTimeout(() => void lookAgain(), EMPTY_POLL_MS);
+    } else if (suggestion) say(suggestionState(suggestion, selection.left?.id ?? null, selection.right?.id ?? null));
     else say(`Image ${loaded.task.image.id}: click the left point.`);
     draw();
+  }
+
+  /** With nothing left: ask again now and then (a generate job may have added images). */
+  async function lookAgain(): Promise<void> {
+    if (!mounted || current || busy) return;
+    try {
+      const loaded = await fetchTask([]);
+      if (!mounted || current) return;
+      if (loaded) {
+        show(loaded);
+        prefetch();
+        return;
+      }
+    } catch {
+      // the server is away: try again later
+    }
+    emptyTimer = window.setTimeout(() => void lookAgain(), EMPTY_POLL_MS);
+  }
+
+  async function watchResult(annotationId: number, url: string): Promise<void> {
+    resultFor = annotationId;
+    const started = performance.now();
+    resultBox.hidden = false;
+    resultBox.dataset.status = "queued";
+    resultBox.dataset.annotationId = String(annotationId);
+    resultLineEl.textContent = "waiting for the cell…";
+    resultBefore.removeAttribute("src");
+    resultAfter.removeAttribute("src");
+    while (mounted && resultFor === annotationId && performance.now() - started < GIVE_UP_MS) {
+      let e: Execution;
+      try {
+        e = await getJson<Execution>(url);
+      } catch {
+        await new Promise((r) => setTimeout(r, 2000));
+        continue;
+      }
+      if (resultFor !== annotationId) return; // a newer label took the panel
+      resultLineEl.textContent = resultLine(e);
+      resultBox.dataset.status = e.status;
+      resultBox.dataset.tone = rewardTone(e);
+      if (isFinal(e.status)) {
+        const [b, a] = await Promise.all([
+          e.before_url ? loadImage(e.before_url).catch(() => null) : null,
+          e.after_url ? loadImage(e.after_url).catch(() => null) : null,
+        ]);
+        if (resultFor !== annotationId) return;
+        if (b) resultBefore.src = b.src;
+        if (a) resultAfter.src = a.src;
+        resultBox.dataset.reward = e.reward === null ? "" : String(e.reward);
+        return;
+      }
+      await new Promise((r) => setTimeout(r, pollDelay(performance.now() - started)));
+    }
   }
 
   function draw(): void {
@@ -141,12 +229,30 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
       ctx.lineWidth = 3;
       ctx.stroke();
     }
+    if (suggestion) {
+      const byId = new Map(task.image.candidates.map((c) => [c.id, c]));
+      ctx.setLineDash([4, 4]);
+      ctx.strokeStyle = "#fff";
+      ctx.lineWidth = 2;
+      for (const id of [suggestion.left_candidate_id, suggestion.right_candidate_id]) {
+        const c = byId.get(id);
+        if (!c) continue;
+        ctx.beginPath();
+        ctx.arc(c.x * scale, c.y * scale, 16, 0, 2 * Math.PI);
+        ctx.stroke();
+      }
+      ctx.setLineDash([]);
+    }
     canvas.dataset.left = left ? String(left.id) : "";
     canvas.dataset.right = right ? String(right.id) : "";
   }
 
   function prompt(): void {
     if (!current) return;
+    if (suggestion && sel.isComplete(selection)) {
+      say(suggestionState(suggestion, selection.left!.id, selection.right!.id));
+      return;
+    }
     if (!selection.left) say(`Image ${current.task.image.id}: click the left point.`);
     else if (!selection.right) say("Now the right point.");
     else say("Enter submits; click again to move a point.");
@@ -180,13 +286,15 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
       return;
     }
     await guarded(async () => {
-      await postJson("/api/annotation/submit", {
+      const label = await postJson<{ id: number; execution_url: string | null }>("/api/annotation/submit", {
         lease_token: current!.task.lease_token,
         left_candidate_id: selection.left!.id,
         right_candidate_id: selection.right!.id,
         lead_time_s: leadTime(),
+        suggestion,
       });
       await advance();
+      if (label.execution_url) void watchResult(label.id, label.execution_url);
     });
   }
 
@@ -202,24 +310,45 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
     });
   }
 
-  async function back(): Promise<void> {
+  interface Undone {
+    undone: { image_id: number; kind: string; skip_reason: string | null; left: Candidate | null; right: Candidate | null };
+    task: SuggestedTask | null;
+    progress: Progress | null;
+  }
+
+  /** Backspace: remove the last point; with none on screen, undo one submission. A held key
+   * (auto-repeat) never undoes, and the undone label's points come back on screen, so the
+   * next Backspaces remove them before another undo can happen. */
+  async function back(repeat = false): Promise<void> {
     if (current && !sel.isEmpty(selection)) {
       selection = sel.removeLast(selection);
+      if (suggestion && !sel.isComplete(selection)) say(`Image ${current.task.image.id}: ${selection.left ? "now the right point" : "click the left point"}.`);
       draw();
-      prompt();
+      if (!suggestion || sel.isComplete(selection)) prompt();
       return;
     }
+    if (repeat) return;
     await guarded(async () => {
-      const res = await postJson<{ task: Task | null }>("/api/annotation/undo");
+      const res = await postJson<Undone>("/api/annotation/undo");
+      if (res.progress) showCounts(res.progress);
+      const u = res.undone;
+      const what = u.kind === "skip" ? `your skip (${u.skip_reason ?? "no reason"})` : "your label";
       if (!res.task) {
-        say("Undone; that image is now with someone else.");
+        say(`Undone ${what} of image ${u.image_id}; that image is now with someone else.`);
         return;
       }
       const held = current;
       const loaded = { task: res.task, img: await loadImage(res.task.image.png_url) };
-      next = Promise.resolve(held); // the image on screen stays leased to us: it comes next
-      show(loaded);
-      say(`Undone: image ${loaded.task.image.id} is back; label it again.`);
+      if (held) next = Promise.resolve(held); // the image on screen stays leased to us: it comes next
+      const byId = new Map(loaded.task.image.candidates.map((c) => [c.id, c]));
+      const l = u.left ? (byId.get(u.left.id) ?? null) : null;
+      const r = u.right ? (byId.get(u.right.id) ?? null) : null;
+      show(loaded, { left: l, right: r, last: r ? "right" : l ? "left" : null });
+      say(
+        u.kind === "skip"
+          ? `Undone ${what} of image ${u.image_id}: it is back; label it.`
+          : `Undone ${what} of image ${u.image_id}: its points are back; move one, Enter resubmits, Backspace removes them.`,
+      );
     });
   }
 
@@ -248,7 +377,7 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
         void submit();
         break;
       case "back":
-        void back();
+        void back(ev.repeat);
         break;
       case "skip":
         if (current) setMode("skip");
@@ -294,5 +423,9 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
     prefetch();
   });
 
-  return () => document.removeEventListener("keydown", onKey);
+  return () => {
+    mounted = false;
+    window.clearTimeout(emptyTimer);
+    document.removeEventListener("keydown", onKey);
+  };
 }

@@ -1,16 +1,33 @@
-"""The labelling loop: next image (leased), submit two points, skip, undo, progress."""
+"""The labelling loop: next image (leased), submit two points, skip, undo, progress; the
+executed result of a label; the labellers' figures."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Literal
+
+from fastapi import APIRouter, Request
+from fastapi.responses import FileResponse
 from sqlalchemy.orm import Session
 
-from backend.api.deps import CandidateCache, DatabaseDep, Labeller, ReadSession, SettingsDep
-from backend.api.errors import errors
+from backend.api.deps import (
+    CandidateCache,
+    DatabaseDep,
+    Labeller,
+    ReadSession,
+    SettingsDep,
+    StoreDep,
+    Supervisor,
+)
+from backend.api.errors import PNG, errors
+from backend.api.params import IdPath
 from backend.api.routes.images import with_candidates
 from backend.api.schemas import (
     AnnotationPublic,
+    AnnotatorPublic,
+    ExecutionPublic,
+    LabellerPublic,
     LabelRequest,
+    ListOf,
     NextRequest,
     NextResponse,
     ProgressPublic,
@@ -18,8 +35,10 @@ from backend.api.schemas import (
     Task,
     UndoResponse,
 )
-from flatcell.annotation import service
-from flatcell.db.models import Annotator, Image
+from backend.api.suggest import ImageRef, Suggester
+from flatcell.annotation import labellers as labeller_stats, service
+from flatcell.db.models import Annotator, Image, LabelExecution
+from flatcell.errors import NotFound
 
 router = APIRouter(prefix="/annotation", tags=["annotation"])
 
@@ -30,6 +49,22 @@ def task_for(image: Image, cache: CandidateCache) -> Task:
                 image=with_candidates(image, cache))
 
 
+def _suggester(request: Request) -> Suggester | None:
+    return getattr(request.app.state, "suggester", None)
+
+
+def _ref(image: Image | None) -> ImageRef | None:
+    return None if image is None else ImageRef(image.id, image.sha256, image.full_area_px)
+
+
+def _with_suggestion(request: Request, task: Task | None, image: ImageRef | None) -> None:
+    """The suggester's pair, computed after the write transaction (it may take 50 ms)."""
+    suggester = _suggester(request)
+    if task is None or image is None or suggester is None or not suggester.enabled:
+        return
+    task.suggestion = suggester.suggest(image, task.image.candidates)
+
+
 def _progress(session: Session, user: Annotator, settings: SettingsDep) -> ProgressPublic:
     p = service.progress(session, user, labels_per_image=settings.labels_per_image)
     return ProgressPublic(**p.__dict__)
@@ -37,27 +72,45 @@ def _progress(session: Session, user: Annotator, settings: SettingsDep) -> Progr
 
 @router.post("/next", response_model=NextResponse)
 def next_task(
-    db: DatabaseDep, settings: SettingsDep, cache: CandidateCache, user: Labeller,
-    body: NextRequest | None = None,
+    request: Request, db: DatabaseDep, settings: SettingsDep, cache: CandidateCache,
+    user: Labeller, body: NextRequest | None = None,
 ) -> NextResponse:
-    """Lease the next image to label; `task` is null when nothing is left for you."""
+    """Lease the next image to label; `task` is null when nothing is left for you. With a
+    suggester set, the task carries its pair."""
     exclude = tuple((body or NextRequest()).exclude)
     with db.session(write=True) as session:
         image = service.next_image(session, user, labels_per_image=settings.labels_per_image,
                                    lease_seconds=settings.lease_seconds, exclude=exclude)
-        return NextResponse(task=task_for(image, cache) if image else None,
-                            progress=_progress(session, user, settings))
+        task = task_for(image, cache) if image else None
+        response = NextResponse(task=task, progress=_progress(session, user, settings))
+        ref = _ref(image)
+    _with_suggestion(request, response.task, ref)
+    return response
+
+
+def _public(annotation: object) -> AnnotationPublic:
+    out = AnnotationPublic.model_validate(annotation)
+    if getattr(annotation, "execution", None) is not None:
+        out.execution_url = f"/api/annotation/executions/{out.id}"
+    return out
 
 
 @router.post("/submit", status_code=201, response_model=AnnotationPublic,
              responses=errors(409))
-def submit(db: DatabaseDep, user: Labeller, body: LabelRequest) -> AnnotationPublic:
-    """Record the left and the right point: both candidates of the leased image, one per side."""
+def submit(db: DatabaseDep, settings: SettingsDep, user: Labeller,
+           body: LabelRequest) -> AnnotationPublic:
+    """Record the left and the right point: both candidates of the leased image, one per side.
+    A label on a simulated image is then executed on the simulated cell (`execution_url`)."""
+    suggested = None if body.suggestion is None else service.Suggested(
+        policy=body.suggestion.policy, left_candidate_id=body.suggestion.left_candidate_id,
+        right_candidate_id=body.suggestion.right_candidate_id)
     with db.session(write=True) as session:
-        return AnnotationPublic.model_validate(service.submit_label(
+        annotation = service.submit_label(
             session, user, lease_token=body.lease_token,
             left_candidate_id=body.left_candidate_id,
-            right_candidate_id=body.right_candidate_id, lead_time_s=body.lead_time_s))
+            right_candidate_id=body.right_candidate_id, lead_time_s=body.lead_time_s,
+            suggestion=suggested, spacing_px=settings.candidate_spacing_px)
+        return _public(annotation)
 
 
 @router.post("/skip", status_code=201, response_model=AnnotationPublic,
@@ -70,15 +123,68 @@ def skip(db: DatabaseDep, user: Labeller, body: SkipRequest) -> AnnotationPublic
 
 
 @router.post("/undo", response_model=UndoResponse, responses=errors(409))
-def undo(db: DatabaseDep, settings: SettingsDep, cache: CandidateCache,
+def undo(request: Request, db: DatabaseDep, settings: SettingsDep, cache: CandidateCache,
          user: Labeller) -> UndoResponse:
     """Undo your last label or skip; its image comes back to you to label again."""
     with db.session(write=True) as session:
         undone, image = service.undo_last(session, user, lease_seconds=settings.lease_seconds)
-        return UndoResponse(undone=AnnotationPublic.model_validate(undone),
-                            task=task_for(image, cache) if image else None)
+        task = task_for(image, cache) if image else None
+        response = UndoResponse(undone=AnnotationPublic.model_validate(undone), task=task,
+                                progress=_progress(session, user, settings))
+        ref = _ref(image)
+    _with_suggestion(request, response.task, ref)
+    return response
 
 
 @router.get("/progress", response_model=ProgressPublic)
 def progress(session: ReadSession, settings: SettingsDep, user: Labeller) -> ProgressPublic:
     return _progress(session, user, settings)
+
+
+def execution_public(row: LabelExecution, image_id: int) -> ExecutionPublic:
+    base = f"/api/annotation/executions/{row.annotation_id}"
+    return ExecutionPublic(
+        annotation_id=row.annotation_id, image_id=image_id, status=row.status,
+        coverage_before=row.coverage_before, coverage_after=row.coverage_after,
+        reward=row.reward, stop_reason=row.stop_reason, error=row.error,
+        created_at=row.created_at, finished_at=row.finished_at,
+        before_url=f"{base}/before.png" if row.before_sha else None,
+        after_url=f"{base}/after.png" if row.after_sha else None)
+
+
+@router.get("/executions/{annotation_id}", response_model=ExecutionPublic)
+def execution(session: ReadSession, user: Labeller, annotation_id: IdPath) -> ExecutionPublic:
+    """A label's execution on the simulated cell: queued, running, then done with the before
+    and after images, coverage and reward (or failed, with the reason). Your own labels only
+    (supervisors and admins: any)."""
+    row = service.execution_of(session, user, annotation_id)
+    return execution_public(row, row.annotation.image_id)
+
+
+@router.get("/executions/{annotation_id}/{which}.png", response_class=FileResponse,
+            responses=PNG)
+def execution_image(session: ReadSession, store: StoreDep, user: Labeller,
+                    annotation_id: IdPath, which: Literal["before", "after"]) -> FileResponse:
+    row = service.execution_of(session, user, annotation_id)
+    sha = row.before_sha if which == "before" else row.after_sha
+    if sha is None:
+        raise NotFound(f"the execution of annotation {annotation_id} has no {which} image "
+                       f"({row.status})")
+    path = store.step_path(sha)
+    if not path.is_file():
+        raise NotFound(f"the {which} image of annotation {annotation_id} is missing from the "
+                       "store")
+    return FileResponse(path, media_type="image/png",
+                        headers={"Cache-Control": "private, max-age=31536000, immutable"})
+
+
+@router.get("/labellers", response_model=ListOf[LabellerPublic])
+def labellers(session: ReadSession, settings: SettingsDep, _: Supervisor) -> object:
+    """Per demonstrator: labels, median seconds per label, agreement with other labellers on
+    the same image and with the simulation oracle, the mean reward of their executed labels,
+    and what they did with suggestions."""
+    rows = labeller_stats.figures(session)
+    data = [LabellerPublic(annotator=AnnotatorPublic.model_validate(r.annotator),
+                           **{k: v for k, v in r.__dict__.items() if k != "annotator"})
+            for r in rows]
+    return ListOf[LabellerPublic](data=data, count=len(data))

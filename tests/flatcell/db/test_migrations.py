@@ -15,7 +15,7 @@ from flatcell.db.session import Database
 
 TABLES = {"fabric_types", "annotators", "api_keys", "images", "candidates", "annotations",
           "jobs", "job_runs", "workers", "trials", "steps", "seed_lists", "evaluation_rows",
-          "policy_versions", "training_metrics"}
+          "policy_versions", "training_metrics", "label_executions"}
 
 
 def tables(url: str) -> set[str]:
