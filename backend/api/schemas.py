@@ -186,6 +186,13 @@ class LabellerPublic(BaseModel):
     mean_moved_px: float | None
 
 
+class ReviewerAnnotator(BaseModel):
+    """Someone whose labels a supervisor may review, with how many of them wait for a verdict."""
+
+    annotator: AnnotatorPublic
+    labels: int = Field(description="live labels (not undone), every source")
+    pending: int = Field(description="of those, not yet reviewed")
+
 
 class UndoResponse(BaseModel):
     undone: AnnotationPublic

@@ -47,6 +47,16 @@ export async function postJson<T>(path: string, body: unknown = {}): Promise<T> 
   return (await call(path, { method: "POST", body: JSON.stringify(body) })).json() as Promise<T>;
 }
 
+/** POST a multipart form (file uploads); the browser sets its Content-Type and boundary. */
+export async function postForm<T>(path: string, form: FormData): Promise<T> {
+  return (await call(path, { method: "POST", body: form })).json() as Promise<T>;
+}
+
+/** A response's body as a Blob (downloads). */
+export async function getBlob(path: string): Promise<Blob> {
+  return (await call(path)).blob();
+}
+
 /** A request whose answer has no body worth reading (204 and the like). */
 export async function send(method: string, path: string, body?: unknown): Promise<void> {
   await call(path, body === undefined ? { method } : { method, body: JSON.stringify(body) });

@@ -5,7 +5,7 @@ import { Curves } from "./curves";
 import { Evaluations } from "./evaluations";
 import { openStream } from "./events";
 import { errorMessage, headerHtml, when } from "./html";
-import { ANNOTATE } from "./routes";
+import { navHtml } from "./routes";
 import { isActive, JobStore, jobSummary, pickJob, progressText, type Selection } from "./jobs";
 import { NewJob } from "./newjob";
 import { TrialView } from "./trialview";
@@ -45,7 +45,7 @@ export function fillRow(tr: HTMLTableRowElement, job: JobPublic): void {
 
 export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout: () => void): () => void {
   root.innerHTML = `
-    ${headerHtml(me, "dashboard", `<a id="nav-annotate" href="${ANNOTATE}">Annotate</a>`)}
+    ${headerHtml(me, "dashboard", navHtml(me.role, "dashboard"))}
     <main class="dashboard">
       <div class="col">
         <section id="new-job-panel" class="panel"></section>

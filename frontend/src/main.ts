@@ -4,8 +4,11 @@ import "./style.css";
 import { ApiError, getJson, getKey, send, setKey } from "./api";
 import { mountAnnotate } from "./annotate";
 import { mountDashboard } from "./dashboard";
+import { mountData } from "./datapage";
+import { mountKeys } from "./keyspage";
+import { mountReview } from "./review";
 import { escapeHtml, headerHtml } from "./html";
-import { ANNOTATE, canSupervise, DASHBOARD, route } from "./routes";
+import { ANNOTATE, forbiddenText, navHtml, route } from "./routes";
 import type { Me, UiConfig } from "./types";
 
 const root = document.querySelector<HTMLElement>("#app")!;
@@ -65,13 +68,18 @@ function render(): void {
   if (r.page === "dashboard") {
     dispose = mountDashboard(page, me, cfg, out);
   } else if (r.page === "annotate") {
-    const nav = canSupervise(me.role) ? `<a id="nav-dashboard" href="${DASHBOARD}">Dashboard</a>` : "";
-    dispose = mountAnnotate(page, me, cfg, out, nav);
+    dispose = mountAnnotate(page, me, cfg, out, navHtml(me.role, "annotate"));
+  } else if (r.page === "review") {
+    dispose = mountReview(page, me, cfg, out);
+  } else if (r.page === "data") {
+    dispose = mountData(page, me, out);
+  } else if (r.page === "keys") {
+    dispose = mountKeys(page, me, out);
   } else {
     page.innerHTML = `
-      ${headerHtml(me, "dashboard", `<a id="nav-annotate" href="${ANNOTATE}">Annotate</a>`)}
+      ${headerHtml(me, r.hash.slice(2), navHtml(me.role, "forbidden"))}
       <main class="forbidden">
-        <p id="forbidden" class="error">The dashboard is for supervisors</p>
+        <p id="forbidden" class="error">${escapeHtml(forbiddenText(r.hash))}</p>
         <p><a href="${ANNOTATE}">Go to the annotate page</a></p>
       </main>`;
     page.querySelector("#logout")!.addEventListener("click", out);

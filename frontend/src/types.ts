@@ -70,6 +70,50 @@ export interface JobPublic {
   result: Record<string, unknown> | null;
 }
 
+/** POST /api/images: one per file; created false when the same bytes were there already. */
+export interface UploadedImage {
+  id: number;
+  sha256: string;
+  source: string;
+  original_name: string | null;
+  coverage: number;
+  created: boolean;
+  png_url: string;
+}
+
+/** GET /api/annotations (the review page) */
+export interface AnnotationPublic {
+  id: number;
+  image_id: number;
+  annotator_id: number;
+  kind: "label" | "skip";
+  source: "human" | "oracle";
+  left: Candidate | null;
+  right: Candidate | null;
+  skip_reason: string | null;
+  lead_time_s: number | null;
+  created_at: string;
+  undone_at: string | null;
+  review: "pending" | "accepted" | "rejected";
+  review_note: string | null;
+}
+
+/** GET /api/admin/keys */
+export interface KeyPublic {
+  prefix: string;
+  annotator: { id: number; name: string; role: Role };
+  created_at: string;
+  revoked_at: string | null;
+  last_used_at: string | null;
+}
+
+/** POST /api/admin/keys: the key itself is in this answer only. */
+export interface KeyCreated {
+  annotator: { id: number; name: string; role: Role };
+  key: string;
+  prefix: string;
+}
+
 /** GET /api/job-kinds: a kind and the JSON schema of its params. */
 export interface JobKind {
   kind: string;

@@ -4,14 +4,20 @@ exports; an admin manages keys."""
 
 from __future__ import annotations
 
+import base64
+import json
 import re
+import zipfile
+from pathlib import Path
 
 import httpx
 import pytest
 from playwright.sync_api import Browser, Page, expect
 
 from backend.main import FRONTEND_DIST
+from tests.backend.test_annotation_api import label, nxt, seed
 from tests.e2e.browser import chromium, watch_csp
+from tests.helpers import fabric_png
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
 
@@ -92,4 +98,170 @@ def test_start_refuse_follow_and_cancel_jobs_from_the_form(server: str, keys) ->
         assert sup.get(f"/api/jobs/{second['id']}").json()["status"] == "cancelled"
         assert sup.get(f"/api/jobs/{first['id']}").json()["status"] == "queued"
         expect(row.locator("button.cancel")).to_be_visible()
+        assert blocked == [], blocked
+
+
+DROP_FILES = """([files]) => {
+  const dt = new DataTransfer();
+  for (const [name, type, b64] of files) {
+    const bytes = Uint8Array.from(atob(b64), (c) => c.charCodeAt(0));
+    dt.items.add(new File([bytes], name, { type }));
+  }
+  return dt;
+}"""
+
+
+def drop(page: Page, selector: str, files: list[tuple[str, str, bytes]]) -> None:
+    """Drop files on an element as a drag from the desktop would (a real DataTransfer)."""
+    payload = [[n, t, base64.b64encode(b).decode()] for n, t, b in files]
+    dt = page.evaluate_handle(DROP_FILES, [payload])
+    page.dispatch_event(selector, "dragover", {"dataTransfer": dt})
+    page.dispatch_event(selector, "drop", {"dataTransfer": dt})
+
+
+def test_upload_by_drag_and_drop_with_a_result_per_file(server: str, keys) -> None:  # type: ignore[no-untyped-def]
+    with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
+            chromium() as browser:
+        old = fabric_png(7)
+        r = sup.post("/api/images", files=[("files", ("earlier.png", old, "image/png"))])
+        assert r.status_code == 201, r.text
+        old_id = r.json()["data"][0]["id"]
+        blocked: list[str] = []
+        page = log_in(browser, server, keys.supervisor, blocked)
+        page.click("#nav-data")
+        expect(page).to_have_url(re.compile(r"#/data$"))
+        drop(page, "#drop", [("new.png", "image/png", fabric_png(8)),
+                             ("again.png", "image/png", old),
+                             ("notes.txt", "text/plain", b"not an image, just words\n")])
+        expect(page.locator("#upload-summary")).to_have_text(
+            "1 added, 1 already there, 1 refused", timeout=30_000)
+        results = page.locator("#upload-results li")
+        expect(results).to_have_count(3)
+        added = page.locator('#upload-results li[data-name="new.png"]')
+        expect(added).to_have_attribute("data-outcome", "added")
+        new_id = int(added.get_attribute("data-image-id") or 0)
+        expect(added.locator(".result")).to_have_text(f"added as image {new_id}")
+        dup = page.locator('#upload-results li[data-name="again.png"]')
+        expect(dup).to_have_attribute("data-outcome", "duplicate")
+        expect(dup.locator(".result")).to_have_text(f"already there (image {old_id})")
+        bad = page.locator('#upload-results li[data-name="notes.txt"]')
+        expect(bad).to_have_attribute("data-outcome", "refused")
+        expect(bad.locator(".result")).to_contain_text("refused: notes.txt")
+        # The server holds the two images, not the text file.
+        images = sup.get("/api/images").json()
+        assert images["count"] == 2
+        assert {i["id"] for i in images["data"]} == {old_id, new_id}
+        assert blocked == [], blocked
+
+
+def test_review_two_labels_from_the_keyboard_and_export(server: str, keys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
+            httpx.Client(base_url=server, headers={"X-API-Key": keys.demonstrator}) as demo, \
+            chromium() as browser:
+        seed(sup, 3)
+        made = []
+        for _ in range(3):
+            r = label(demo, nxt(demo)["task"], lead_time_s=1.5)
+            assert r.status_code in (200, 201), r.text
+            made.append(r.json()["id"])
+        blocked: list[str] = []
+        page = log_in(browser, server, keys.supervisor, blocked)
+        page.click("#nav-review")
+        expect(page).to_have_url(re.compile(r"#/review$"))
+        cards = page.locator("#review-grid .review-card")
+        expect(cards).to_have_count(3)
+        # Each card draws the image with both points and names its annotator.
+        expect(cards.locator("canvas[data-loaded='1']")).to_have_count(3)
+        expect(cards.first.locator(".who")).to_have_text("dee")
+        expect(page.locator("#filter-annotator option")).to_have_text(
+            ["everyone", "dee (3 to review)"])
+        first, second = made[0], made[1]
+        expect(cards.first).to_have_class(re.compile(r"\bcurrent\b"))
+        # A accepts the first and moves on; N, a note, Enter, then R rejects the second.
+        page.keyboard.press("a")
+        card1 = page.locator(f'.review-card[data-annotation-id="{first}"]')
+        expect(card1).to_have_attribute("data-review", "accepted")
+        card2 = page.locator(f'.review-card[data-annotation-id="{second}"]')
+        expect(card2).to_have_class(re.compile(r"\bcurrent\b"))
+        page.keyboard.press("n")
+        expect(page.locator("#review-note")).to_be_focused()
+        page.keyboard.type("points off the cloth")
+        page.keyboard.press("Enter")
+        page.keyboard.press("r")
+        expect(card2).to_have_attribute("data-review", "rejected")
+        expect(card2.locator(".review-note")).to_have_text("points off the cloth")
+        # Arrows move back; the third is left alone.
+        page.keyboard.press("ArrowLeft")
+        expect(card2).to_have_class(re.compile(r"\bcurrent\b"))
+        got = {a["id"]: a for a in sup.get("/api/annotations").json()["data"]}
+        assert got[first]["review"] == "accepted" and got[first]["review_note"] is None
+        assert got[second]["review"] == "rejected"
+        assert got[second]["review_note"] == "points off the cloth"
+        assert got[made[2]]["review"] == "pending"
+        # "Not yet reviewed" now shows only the third.
+        page.reload()
+        expect(cards).to_have_count(1)
+        expect(cards.first).to_have_attribute("data-annotation-id", str(made[2]))
+        page.uncheck("#filter-pending")
+        expect(cards).to_have_count(3)
+
+        # The export buttons: COCO and NPZ hold the accepted and the pending label, not the
+        # rejected one.
+        page.click("#nav-data")
+        with page.expect_download() as d:
+            page.click("#export-coco")
+        coco = json.loads(Path(d.value.path()).read_text())
+        ids = sorted(a["id"] for a in coco["annotations"])
+        assert ids == sorted([first, made[2]]), ids
+        with page.expect_download() as d:
+            page.click("#export-npz")
+        assert d.value.suggested_filename == "flatcell-dataset.zip"
+        with zipfile.ZipFile(d.value.path()) as zf:
+            index = json.loads(zf.read("index.json"))
+        assert len(index) == 2, index
+        expect(page.locator("#export-status")).to_contain_text("Saved flatcell-dataset.zip")
+        assert blocked == [], blocked
+
+
+def test_admin_creates_sees_once_and_revokes_a_key(server: str, keys) -> None:  # type: ignore[no-untyped-def]
+    with chromium() as browser:
+        blocked: list[str] = []
+        page = log_in(browser, server, keys.admin, blocked)
+        page.click("#nav-keys")
+        expect(page).to_have_url(re.compile(r"#/keys$"))
+        rows = page.locator("#keys tbody tr")
+        expect(rows).to_have_count(5)  # the fixture's keys
+        # The admin's own key has been used (this page), the others never.
+        def named(name: str):  # type: ignore[no-untyped-def]
+            return rows.filter(has=page.locator("td.name", has_text=re.compile(f"^{name}$")))
+
+        expect(named("ada").locator(".last-used")).not_to_have_text("never")
+        expect(named("dee").locator(".last-used")).to_have_text("never")
+        page.fill("#key-name", "newbie")
+        page.select_option("#key-role", "demonstrator")
+        page.click("#key-create")
+        value = page.locator("#key-once-value")
+        expect(value).to_have_value(re.compile(r"^fc_[0-9a-f]{8}_"))
+        key = value.input_value()
+        prefix = key.split("_")[1]
+        expect(rows).to_have_count(6)
+        row = page.locator(f'#keys tr[data-prefix="{prefix}"]')
+        expect(row.locator(".name")).to_have_text("newbie")
+        expect(row.locator(".role")).to_have_text("demonstrator")
+        with httpx.Client(base_url=server, headers={"X-API-Key": key}) as c:
+            assert c.get("/api/auth/me").json()["name"] == "newbie"
+        page.click("#key-done")
+        expect(value).to_be_hidden()
+        assert key not in page.content()  # shown once
+        row.locator("button.revoke").click()
+        expect(row.locator("button.revoke")).to_have_text("Really revoke?")
+        row.locator("button.revoke").click()
+        expect(row).to_have_attribute("data-state", "revoked")
+        with httpx.Client(base_url=server, headers={"X-API-Key": key}) as c:
+            assert c.get("/api/auth/me").status_code == 401
+        # A supervisor has no keys page.
+        page2 = log_in(browser, server, keys.supervisor, blocked)
+        expect(page2.locator("#nav-keys")).to_have_count(0)
+        page2.goto(server + "/#/keys")
+        expect(page2.locator("#forbidden")).to_have_text("The keys page is for admins")
         assert blocked == [], blocked

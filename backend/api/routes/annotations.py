@@ -5,14 +5,27 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Query
-from sqlalchemy import func, select
+from sqlalchemy import case, func, select
 from sqlalchemy.orm import selectinload
 
 from backend.api.deps import DatabaseDep, Labeller, ReadSession, Supervisor
 from backend.api.params import IdFilter, IdPath, Offset
-from backend.api.schemas import AnnotationPublic, ListOf, ReviewRequest
+from backend.api.schemas import (
+    AnnotationPublic,
+    AnnotatorPublic,
+    ListOf,
+    ReviewerAnnotator,
+    ReviewRequest,
+)
 from flatcell.annotation import service
-from flatcell.db.models import Annotation, AnnotationKind, AnnotationSource, Review, Role
+from flatcell.db.models import (
+    Annotation,
+    AnnotationKind,
+    AnnotationSource,
+    Annotator,
+    Review,
+    Role,
+)
 
 router = APIRouter(prefix="/annotations", tags=["annotations"])
 
@@ -48,6 +61,21 @@ def list_annotations(
     count = session.scalar(select(func.count(Annotation.id)).where(*conds)) or 0
     return ListOf[AnnotationPublic](data=[AnnotationPublic.model_validate(r) for r in rows],
                                     count=count)
+
+
+@router.get("/annotators", response_model=ListOf[ReviewerAnnotator])
+def annotators_with_labels(session: ReadSession, _: Supervisor) -> object:
+    """Everyone with live labels (the review page's annotator filter), by name, with how many
+    of their labels are not yet reviewed."""
+    pending = func.sum(case((Annotation.review == Review.pending, 1), else_=0))
+    rows = session.execute(
+        select(Annotator, func.count(Annotation.id), pending)
+        .join(Annotation, Annotation.annotator_id == Annotator.id)
+        .where(Annotation.kind == AnnotationKind.label, Annotation.undone_at.is_(None))
+        .group_by(Annotator.id).order_by(Annotator.name)).all()
+    data = [ReviewerAnnotator(annotator=AnnotatorPublic.model_validate(a), labels=n,
+                              pending=int(p or 0)) for a, n, p in rows]
+    return ListOf[ReviewerAnnotator](data=data, count=len(data))
 
 
 @router.post("/{annotation_id}/review", response_model=AnnotationPublic)
