@@ -32,6 +32,7 @@ const TRAIN_BITS = {
     use_projection: { default: true, type: "boolean" },
     policies: { items: { format: "policy", type: "string" }, minItems: 1, maxItems: 16, type: "array" },
     extra: { type: "object", additionalProperties: true },
+    collect_jobs: { items: { maximum: 2147483647, minimum: 1, type: "integer" }, minItems: 1, maxItems: 64, type: "array" },
   },
 };
 
@@ -65,6 +66,7 @@ describe("fieldsOf", () => {
     expect(f.use_projection.kind).toBe("boolean");
     expect(f.policies).toMatchObject({ kind: "policies", maxItems: 16 });
     expect(f.extra.kind).toBe("json");
+    expect(f.collect_jobs).toMatchObject({ kind: "numbers", minItems: 1, maxItems: 64 });
     expect(limitText(f.pn_lr)).toBe("> 0, ≤ 1");
     expect(limitText(f.crop_side)).toBe("32–2048, empty: none");
     expect(limitText(f.policies)).toBe("1 to 16 of them");
@@ -94,6 +96,7 @@ describe("readValues", () => {
     const v = readValues(f, reader({ sources: ["oracle"], pn_lr: "0.01", crop_side: "", use_projection: false, policies: ["random", "learned/il@1"], extra: '{"a": 1}' }));
     expect(v).toEqual({ sources: ["oracle"], pn_lr: 0.01, crop_side: null, use_projection: false, policies: ["random", "learned/il@1"], extra: { a: 1 } });
     expect(() => readValues(f, reader({ extra: "{" }))).toThrow(FormError);
+    expect(readValues(f, reader({ collect_jobs: "4, 5,x" })).collect_jobs).toEqual([4, 5, "x"]);
   });
 });
 

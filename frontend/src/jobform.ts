@@ -7,6 +7,7 @@ export type FieldKind =
   | "choices" // an array of enum values: checkboxes
   | "policy" | "policies" // "format": "policy": offered from GET /api/policies
   | "texts" // an array of free strings, comma-separated
+  | "numbers" // an array of numbers, comma-separated
   | "object" // nested fields
   | "json"; // anything else: raw JSON
 
@@ -58,6 +59,7 @@ function kindOf(s: Schema, root: Schema): FieldKind {
   if (s.type === "array" && items) {
     if (items.type === "string" && Array.isArray(items.enum)) return "choices";
     if (items.type === "string") return items.format === "policy" ? "policies" : "texts";
+    if (items.type === "integer" || items.type === "number") return "numbers";
   }
   if (s.type === "object" && s.properties) return "object";
   return "json";
@@ -82,7 +84,7 @@ export function fieldsOf(schema: Schema, root: Schema = schema): FieldSpec[] {
     }
     if (kind === "choice") spec.options = (s.enum as unknown[]).map(String);
     if (kind === "choices") spec.options = ((deref(s.items as Schema, root).enum ?? []) as unknown[]).map(String);
-    if (kind === "choices" || kind === "policies" || kind === "texts") {
+    if (kind === "choices" || kind === "policies" || kind === "texts" || kind === "numbers") {
       spec.minItems = num("minItems");
       spec.maxItems = num("maxItems");
     }
@@ -154,9 +156,10 @@ export function readValues(fields: FieldSpec[], form: FormReader, prefix = ""): 
       case "policies":
         out[f.name] = form.all(path);
         break;
-      case "texts": {
+      case "texts":
+      case "numbers": {
         const v = form.text(path).split(",").map((x) => x.trim()).filter(Boolean);
-        if (v.length || f.required) out[f.name] = v;
+        if (v.length || f.required) out[f.name] = f.kind === "numbers" ? v.map(numberOrText) : v;
         else empty();
         break;
       }

@@ -45,6 +45,7 @@ function fieldHtml(f: FieldSpec, path: string, policies: string[]): string {
       return `<fieldset class="jf-field jf-object" ${attrs}><legend>${label}</legend>${include}<div class="jf-inner"${f.nullable ? " hidden" : ""}>${inner}</div>${hintHtml}</fieldset>`;
     }
     case "texts":
+    case "numbers":
     case "text":
     case "json":
       return `<label class="jf-field">${label}<input ${attrs} type="text" value="${esc(initialText(f))}" />${hintHtml}</label>`;

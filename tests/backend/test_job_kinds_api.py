@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import httpx
 
-from flatcell.jobs.params import KINDS
+from flatcell.jobs.params import INTERNAL_KINDS, KINDS
 
 
 def kinds(c: httpx.Client) -> dict[str, dict]:
@@ -18,7 +18,8 @@ def kinds(c: httpx.Client) -> dict[str, dict]:
 
 def test_every_kind_with_its_schema_defaults_and_limits(as_role: dict[str, httpx.Client]) -> None:
     got = kinds(as_role["supervisor"])
-    assert set(got) == set(KINDS)
+    assert set(got) == set(KINDS) | set(INTERNAL_KINDS)
+    assert {k for k, v in got.items() if v["internal"]} == set(INTERNAL_KINDS)
     ev = got["evaluate"]
     assert ev["internal"] is False
     assert "protocol" in ev["description"]

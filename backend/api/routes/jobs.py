@@ -42,7 +42,7 @@ from backend.api.schemas import (
 from flatcell.db.models import Annotator, Job, JobStatus, Step, Trial, WorkerRow, utcnow
 from flatcell.errors import NotFound
 from flatcell.jobs import service
-from flatcell.jobs.params import KINDS
+from flatcell.jobs.params import INTERNAL_KINDS, KINDS
 
 router = APIRouter(tags=["jobs"])
 EVENT_POLL_S = 0.25
@@ -69,10 +69,11 @@ def params_schema(model: type) -> dict:
 @router.get("/job-kinds", response_model=ListOf[JobKindPublic])
 def job_kinds(_: JobClient) -> object:
     """Every job kind with the JSON schema of its params (the dashboard's "New job" form is
-    generated from these); policy fields carry "format": "policy"."""
+    generated from these); policy fields carry "format": "policy". Internal kinds (queued by
+    the system, refused from POST /api/jobs) are listed with internal: true."""
     data = [JobKindPublic(kind=kind, description=(model.__doc__ or "").strip(),
                           internal=model.internal, params_schema=params_schema(model))
-            for kind, model in sorted(KINDS.items())]
+            for kind, model in sorted({**KINDS, **INTERNAL_KINDS}.items())]
     return ListOf[JobKindPublic](data=data, count=len(data))
 
 
