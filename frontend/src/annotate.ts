@@ -127,7 +127,11 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
 
   /** With nothing left: ask again now and then (a generate job may have added images). */
   async function lookAgain(): Promise<void> {
-    if (!mounted || current || busy) return;
+    if (!mounted || current) return;
+    if (busy) {
+      emptyTimer = window.setTimeout(() => void lookAgain(), EMPTY_POLL_MS);
+      return;
+    }
     try {
       const loaded = await fetchTask([]);
       if (!mounted || current) return;
