@@ -18,6 +18,7 @@ from rich.progress import track
 
 from cli.calibrate import calibrate
 from cli.disk import db_backup, gc
+from cli.rl import rl_app
 from flatcell.config import get_settings
 
 if TYPE_CHECKING:
@@ -36,6 +37,7 @@ jobs_app = typer.Typer(help="Jobs: submit, list, show, cancel.", no_args_is_help
 app.add_typer(jobs_app, name="jobs")
 seeds_app = typer.Typer(help="Named seed lists for evaluations.", no_args_is_help=True)
 app.add_typer(seeds_app, name="seeds")
+app.add_typer(rl_app, name="rl")
 err = Console(stderr=True, soft_wrap=True)
 
 

@@ -184,6 +184,12 @@ def _train(ctx: JobContext, job: Job) -> dict:
     return run_train(ctx, job)
 
 
+def _rl(ctx: JobContext, job: Job) -> dict:
+    from worker.rl import run_rl  # torch loads only for training jobs
+
+    return run_rl(ctx, job)
+
+
 RUNNERS = {
     "train": _train,
     "generate": run_generate,
@@ -192,4 +198,5 @@ RUNNERS = {
     "collect": run_collect,
     "evaluate": run_evaluate,
     "execute-label": run_execute_label,
+    "rl": _rl,
 }

@@ -49,7 +49,7 @@ def _seeds_fit(seed_start: int, n: int, what: str) -> None:
 LEARNED_PREFIX = "learned/"
 # Decision options a learned policy takes after its name:
 # learned/il@1?decision=an&avoid_repeats=false
-LEARNED_OPTIONS: dict[str, tuple[str, ...]] = {"decision": ("an", "pn"),
+LEARNED_OPTIONS: dict[str, tuple[str, ...]] = {"decision": ("an", "pn", "critic"),
                                                "snap": ("true", "false"),
                                                "avoid_repeats": ("true", "false"),
                                                "tta": ("true", "false")}
@@ -58,7 +58,7 @@ LEARNED_OPTIONS: dict[str, tuple[str, ...]] = {"decision": ("an", "pn"),
 class LearnedOptions(TypedDict, total=False):
     """The decision options a learned policy's name may set (LearnedPolicy's keywords)."""
 
-    decision: Literal["an", "pn"]
+    decision: Literal["an", "pn", "critic"]
     snap: bool
     avoid_repeats: bool
     tta: bool
@@ -225,6 +225,49 @@ class ExecuteLabelParams(_Params):
     annotation_id: int = Field(ge=1, le=2**63 - 1)
 
 
+class RLParams(_Params):
+    """One round of joint RL (paper §3.3) from a learned policy and the tuples of collect jobs;
+    registers learned/NAME@VERSION whose parent is ``parent``."""
+
+    parent: PolicyName = Field(description="the learned/NAME@VERSION the round starts from")
+    collect_jobs: list[Annotated[int, Field(ge=1, le=INT32_MAX)]] = Field(
+        min_length=1, max_length=64, description="the collect jobs whose steps are the data")
+    name: str = Field("rl", min_length=1, max_length=48, pattern=r"^[A-Za-z0-9_-]+$")
+    pretrain_epochs: int | None = Field(
+        None, ge=0, le=1000, description="critic pre-training on the exploration tuples; "
+        "null: 30 for a parent without a critic (round 1), 0 when the round starts from the "
+        "parent's critic (round 2)")
+    joint_epochs: int = Field(3, ge=1, le=1000, description="passes over the exploitation "
+                              "tuples of joint actor-critic training")
+    alpha: float = Field(1.0, ge=0, le=100, description="TD3+BC's α: the normalised Q's "
+                         "weight against the imitation term")
+    critic_lr: float = Field(1e-3, gt=0, le=1)
+    joint_critic_lr: float = Field(3e-4, gt=0, le=1)
+    actor_lr: float = Field(1e-4, ge=0, le=1)
+    pn_lr: float = Field(1e-5, ge=0, le=1, description="the PN decoder's rate; 0 freezes it")
+    batch: int = Field(32, ge=2, le=1024)
+    critics: int = Field(2, ge=1, le=8, description="critic ensemble members (minimum taken)")
+    decision: Literal["an", "pn", "critic"] = Field(
+        "an", description="the new policy's default decision (an: the paper's actor)")
+    seed: int = Field(0, ge=0, le=INT32_MAX)
+    device: Literal["cpu", "cuda"] = "cpu"
+
+    @field_validator("parent")
+    @classmethod
+    def _learned(cls, v: str) -> str:
+        if not v.startswith(LEARNED_PREFIX):
+            raise ValueError(f"the parent must be a learned policy (learned/NAME@VERSION), "
+                             f"not {v!r}")
+        return _known_policy(v)
+
+    @field_validator("collect_jobs")
+    @classmethod
+    def _unique(cls, v: list[int]) -> list[int]:
+        if len(set(v)) != len(v):
+            raise ValueError("a collect job is listed twice")
+        return v
+
+
 # Kinds only the core queues (POST /api/jobs refuses them); workers run them first.
 INTERNAL_KINDS: dict[str, type[_Params]] = {"execute-label": ExecuteLabelParams}
 
@@ -236,6 +279,7 @@ KINDS: dict[str, type[_Params]] = {
     "collect": CollectParams,
     "evaluate": EvaluateParams,
     "label-oracle": LabelOracleParams,
+    "rl": RLParams,
 }
 
 

@@ -30,6 +30,7 @@ from flatcell.db.models import (
     PolicyVersion,
     Role,
     SeedList,
+    Step,
     TrainingMetric,
     Trial,
     utcnow,
@@ -87,6 +88,8 @@ def total_units(kind: str, params: dict) -> int:
         return len(params["policies"]) * len(params["fabrics"]) * int(params.get("seeds") or 0)
     if kind == "train":
         return int(params["pn_epochs"]) + int(params["an_epochs"])
+    if kind == "rl":  # pre-training's length is known once the parent is loaded
+        return int(params["pretrain_epochs"] or 0) + int(params["joint_epochs"])
     return int(params["trials"])
 
 
@@ -113,10 +116,24 @@ def create_job(session: Session, kind: str, params: dict, *, created_by: Annotat
         raise Forbidden(f"priority {priority} is above normal ({NORMAL_PRIORITY}) and needs a "
                         f"supervisor or admin key; yours is a {created_by.role.value} key")
     owner = created_by.id if created_by else None
-    for name in [clean.get("policy"), *clean.get("policies", [])]:
-        if name and name.startswith(LEARNED_PREFIX) and learned_policy(session, name) is None:
+    for name in [clean.get("policy"), clean.get("parent"), *clean.get("policies", [])]:
+        if not (name and name.startswith(LEARNED_PREFIX)):
+            continue
+        row = learned_policy(session, name)
+        if row is None:
             raise InvalidInput(f"unknown policy {name!r}: no trained checkpoint of that name "
                                f"and version")
+        if parse_learned(name)[1].get("decision") == "critic" and not row.config.get("critic"):
+            raise InvalidInput(f"{name!r}: decision=critic needs a policy with a critic (one "
+                               f"trained by an rl job); {parse_learned(name)[0]} has none")
+    if kind == "rl":
+        try:
+            jobs = collect_jobs(session, clean["collect_jobs"])
+        except ValueError as exc:
+            raise InvalidInput(str(exc)) from None
+        if executed_steps(session, [j.id for j in jobs]) == 0:
+            raise InvalidInput(f"the collect jobs {clean['collect_jobs']} hold no executed "
+                               f"steps yet: run them first")
     if kind == "evaluate" and session.get(SeedList, clean["seed_list"]) is None:
         raise InvalidInput(f"unknown seed list {clean['seed_list']!r}: add it first "
                            f"(POST /api/seed-lists or `flatcell seeds add`)")
@@ -173,6 +190,29 @@ def urgent_waiting(session: Session, kinds: tuple[str, ...]) -> bool:
                                                Job.kind.in_(kinds),
                                                Job.cancel_requested.is_(False)).limit(1)) \
         is not None
+
+
+def collect_jobs(session: Session, job_ids: list[int]) -> list[Job]:
+    """The named jobs, each a `collect` job of its own (a shard's steps belong to its parent);
+    ValueError naming the first that is not."""
+    jobs = []
+    for jid in job_ids:
+        job = session.get(Job, jid)
+        if job is None:
+            raise ValueError(f"collect job {jid} does not exist")
+        if job.kind != "collect":
+            raise ValueError(f"job {jid} is a {job.kind} job, not a collect job")
+        if job.parent_id is not None:
+            raise ValueError(f"job {jid} is a shard of job {job.parent_id}; name the parent")
+        jobs.append(job)
+    return jobs
+
+
+def executed_steps(session: Session, job_ids: list[int]) -> int:
+    """Steps with an observed reward in these jobs' trials (an RL dataset's tuples)."""
+    return int(session.scalar(
+        select(func.count(Step.id)).join(Trial, Step.trial_id == Trial.id)
+        .where(Trial.job_id.in_(job_ids), Step.status == "ok", Step.reward.is_not(None))) or 0)
 
 
 def _shard(session: Session, job: Job, size: int) -> None:

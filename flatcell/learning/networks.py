@@ -126,10 +126,12 @@ class GatingFusion(nn.Module):
         return x * (1 + self.alpha * guide)
 
 
-class ActionNet(nn.Module):
+class MaskFusedTrunk(nn.Module):
+    """The AN's convolutional trunk: [I_seg, I_grasp*] through conv + max-pool stages, the mask
+    through Haar-wavelet stages, fused at every stage. The critic's state goes through the same."""
+
     def __init__(self, in_channels: int = 2, widths: tuple[int, ...] = (32, 64, 128, 256),
-                 image_size: int = 256, fusion: Fusion = "attention",
-                 kv_side: int = 16) -> None:
+                 fusion: Fusion = "attention", kv_side: int = 16) -> None:
         super().__init__()
         self.stages = nn.ModuleList()
         self.hwd = nn.ModuleList()
@@ -142,10 +144,6 @@ class ActionNet(nn.Module):
             self.hwd.append(HWDStage(m_in, w))
             self.fuse.append(fusion_cls(w, kv_side=kv_side))
             c_in, m_in = w, w
-        side = image_size // 2 ** len(widths)
-        self.head = nn.Sequential(nn.Flatten(), nn.Linear(widths[-1] * side * side, 128),
-                                  nn.ReLU(inplace=True), nn.Dropout(0.3), nn.Linear(128, 64),
-                                  nn.ReLU(inplace=True), nn.Dropout(0.3), nn.Linear(64, 4))
 
     def features(self, seg: torch.Tensor, grasp: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         x, m = torch.cat([seg, grasp], dim=1), mask
@@ -154,6 +152,17 @@ class ActionNet(nn.Module):
             m = hwd(m)
             x = fuse(x, m)
         return x
+
+
+class ActionNet(MaskFusedTrunk):
+    def __init__(self, in_channels: int = 2, widths: tuple[int, ...] = (32, 64, 128, 256),
+                 image_size: int = 256, fusion: Fusion = "attention",
+                 kv_side: int = 16) -> None:
+        super().__init__(in_channels, widths, fusion, kv_side)
+        side = image_size // 2 ** len(widths)
+        self.head = nn.Sequential(nn.Flatten(), nn.Linear(widths[-1] * side * side, 128),
+                                  nn.ReLU(inplace=True), nn.Dropout(0.3), nn.Linear(128, 64),
+                                  nn.ReLU(inplace=True), nn.Dropout(0.3), nn.Linear(64, 4))
 
     def forward(self, seg: torch.Tensor, grasp: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """(B, 1, H, W) each → (B, 4): [x_left, y_left, x_right, y_right] / image size."""

@@ -195,9 +195,13 @@ class Checkpoint(NamedTuple):
     policy: dict[str, Any]  # decision options it ships with (see flatcell.policies.learned)
 
 
+def checkpoint_blob(path: Path, device: str = "cpu") -> dict[str, Any]:
+    return torch.load(path, map_location=device, weights_only=True)
+
+
 def load_checkpoint(path: Path, device: str = "cpu") -> Checkpoint:
     """A checkpoint as trained here or as shipped (half-precision weights load as float32)."""
-    blob = torch.load(path, map_location=device, weights_only=True)
+    blob = checkpoint_blob(path, device)
     cfg = TrainConfig(**{**blob["config"], "an_widths": tuple(blob["config"]["an_widths"]),
                          "device": device})
     pn = ProposalNet(in_channels=1, width=cfg.pn_width)

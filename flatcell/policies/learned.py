@@ -8,6 +8,9 @@ Two ways to turn the networks into a decision (``decision``):
   the fabric mask is snapped (a pad never presses the bare table).
 - ``pn`` (the authors' code's fallback): threshold I_grasp* near its maximum on each side of
   the centre line, take the largest component there, and snap its centre to a candidate.
+- ``critic`` (beyond the paper; RL checkpoints, which carry their critic): the critic scores
+  the AN's snapped pair, the PN-map pair and the ``top_k`` candidate pairs the PN map rates
+  highest (sum of both points' map values), and the best-scored pair is executed.
 
 Beyond the paper, ``avoid_repeats``: when the last operation left the coverage almost unchanged
 (``min_gain``), that pair is remembered as failed for the rest of the trial, and a decision
@@ -29,13 +32,14 @@ import numpy as np
 import torch
 
 from flatcell.cell import Action
+from flatcell.learning.critic import load_critic
 from flatcell.learning.crop import Crop
 from flatcell.learning.data import crop_for, flip_images, flip_points, preprocess
-from flatcell.learning.train import load_checkpoint
+from flatcell.learning.train import checkpoint_blob, load_checkpoint
 from flatcell.perception import Perception
 from flatcell.policies import Policy
 
-Decision = Literal["an", "pn"]
+Decision = Literal["an", "pn", "critic"]
 TTA_FLIPS = (torch.tensor([False, True, False, True]), torch.tensor([False, False, True, True]))
 
 
@@ -44,6 +48,7 @@ class Prediction:
     action_px: np.ndarray | None  # the AN's raw [x_l, y_l, x_r, y_r] in source pixels
     pn_map: np.ndarray  # I_grasp* at the network's size
     crop: Crop
+    state: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None  # seg, grasp, mask
 
 
 def nearest(points: np.ndarray, goal: np.ndarray) -> np.ndarray:
@@ -54,7 +59,7 @@ class LearnedPolicy(Policy):
     def __init__(self, checkpoint: Path, *, name: str = "learned", version: str = "0",
                  decision: Decision | None = None, snap: bool | None = None,
                  avoid_repeats: bool | None = None, tta: bool | None = None,
-                 min_gain: float = 0.005,
+                 top_k: int | None = None, min_gain: float = 0.005,
                  repeat_px: float = 12.0, device: str = "cpu") -> None:
         """Options left as None take the checkpoint's own (a shipped policy's), else the
         paper's decision (AN, snapped) with repeats avoided."""
@@ -67,6 +72,11 @@ class LearnedPolicy(Policy):
         self.avoid_repeats = own.get("avoid_repeats", True) if avoid_repeats is None \
             else avoid_repeats
         self.tta = own.get("tta", False) if tta is None else tta
+        self.top_k = own.get("top_k", 16) if top_k is None else top_k
+        self.critic = load_critic(checkpoint_blob(checkpoint, device), device)
+        if self.decision == "critic" and self.critic is None:
+            raise ValueError(f"{name} has no critic (only RL policies do): decision=critic "
+                             f"needs one")
         self.min_gain = min_gain
         self.repeat_px = repeat_px
         # Module.to takes memory_format; torch's overloads do not list it.
@@ -97,8 +107,10 @@ class LearnedPolicy(Policy):
             a = flip_points(a, h, v).mean(0, keepdim=True) if self.tta else a
             a_px = crop.from_unit(a[0].cpu().numpy().astype(float).reshape(2, 2)).ravel()
         if self.tta:
+            x, m = x[:1], m[:1]
             grasp = flip_images(grasp, h, v).mean(0, keepdim=True)
-        return Prediction(action_px=a_px, pn_map=grasp[0, 0].cpu().numpy(), crop=crop)
+        return Prediction(action_px=a_px, pn_map=grasp[0, 0].cpu().numpy(), crop=crop,
+                          state=(x, grasp, m))
 
     def _pn_scores(self, pred: Prediction, points: np.ndarray) -> np.ndarray:
         """I_grasp* at each candidate (the 3×3 maximum around its network pixel)."""
@@ -122,12 +134,57 @@ class LearnedPolicy(Policy):
         centre = pred.crop.to_source(np.array([(xs * w).sum(), (ys * w).sum()]) / w.sum())
         return nearest(points, centre)
 
+    def _pn_pair(self, seen: Perception, pred: Prediction) -> np.ndarray:
+        c = seen.candidates
+        mid = float(pred.crop.to_net(np.array([c.center_x, 0.0]))[0])
+        return np.concatenate([self._pn_point(pred, c.left, mid, True),
+                               self._pn_point(pred, c.right, mid, False)]).astype(float)
+
+    def _top_pairs(self, seen: Perception, pred: Prediction, k: int) -> list[np.ndarray]:
+        """The k candidate pairs of highest PN-map value (both points' sum), best first, none
+        near a failed pair."""
+        c = seen.candidates
+        sl, sr = self._pn_scores(pred, c.left), self._pn_scores(pred, c.right)
+        out: list[np.ndarray] = []
+        for flat in np.argsort(-(sl[:, None] + sr[None, :]), axis=None):
+            i, j = np.unravel_index(flat, (len(sl), len(sr)))
+            a = np.concatenate([c.left[i], c.right[j]]).astype(float)
+            if not self._is_failed(a):
+                out.append(a)
+                if len(out) == k:
+                    break
+        return out
+
+    @torch.inference_mode()
+    def critic_choice(self, seen: Perception, pred: Prediction) -> tuple[np.ndarray, np.ndarray,
+                                                                          list[np.ndarray]]:
+        """The critic's pick among the AN's pair, the PN-map pair and the top-k pairs: (pair,
+        each candidate's pessimistic Q, the candidates)."""
+        assert self.critic is not None and pred.state is not None
+        pairs = [self._snapped(seen, pred), self._pn_pair(seen, pred)]
+        pairs = [p for p in pairs if not self._is_failed(p)] + self._top_pairs(seen, pred,
+                                                                              self.top_k)
+        if not pairs:  # every pair has failed: the AN's, as the paper would
+            pairs = [self._snapped(seen, pred)]
+        units = np.stack([pred.crop.to_unit(p.reshape(2, 2)).ravel() for p in pairs])
+        q = self.critic.rank_actions(*pred.state, torch.from_numpy(units).float().to(
+            self.device)).cpu().numpy()
+        return pairs[int(np.argmax(q))], q, pairs
+
+    def _snapped(self, seen: Perception, pred: Prediction) -> np.ndarray:
+        assert pred.action_px is not None
+        a = pred.action_px.copy()
+        c = seen.candidates
+        for side, points in ((slice(0, 2), c.left), (slice(2, 4), c.right)):
+            a[side] = nearest(points, a[side])
+        return a
+
     def _decide(self, seen: Perception, pred: Prediction) -> np.ndarray:
         c = seen.candidates
         if self.decision == "pn":
-            mid = float(pred.crop.to_net(np.array([c.center_x, 0.0]))[0])
-            return np.concatenate([self._pn_point(pred, c.left, mid, True),
-                                   self._pn_point(pred, c.right, mid, False)]).astype(float)
+            return self._pn_pair(seen, pred)
+        if self.decision == "critic":
+            return self.critic_choice(seen, pred)[0]
         assert pred.action_px is not None
         a = pred.action_px.copy()
         mask = seen.segmentation.mask
@@ -143,22 +200,17 @@ class LearnedPolicy(Policy):
 
     def _next_best(self, seen: Perception, pred: Prediction) -> np.ndarray | None:
         """The best candidate pair by the PN map (sum of both points') not near a failed pair."""
-        c = seen.candidates
-        sl, sr = self._pn_scores(pred, c.left), self._pn_scores(pred, c.right)
-        for flat in np.argsort(-(sl[:, None] + sr[None, :]), axis=None):
-            i, j = np.unravel_index(flat, (len(sl), len(sr)))
-            a = np.concatenate([c.left[i], c.right[j]]).astype(float)
-            if not self._is_failed(a):
-                return a
-        return None
+        best = self._top_pairs(seen, pred, 1)
+        return best[0] if best else None
 
     def act(self, seen: Perception, rng: np.random.Generator) -> Action:
-        pred = self.predict(seen, action=self.decision == "an")
+        pred = self.predict(seen, action=self.decision != "pn")
         self.last_map = pred.crop.to_source_map(pred.pn_map, seen.segmentation.mask.shape)
+        if self.avoid_repeats and self._last is not None \
+                and seen.coverage - self._last[1] < self.min_gain:
+            self._failed.append(self._last[0])  # before deciding: the critic skips failed pairs
         a = self._decide(seen, pred)
         if self.avoid_repeats:
-            if self._last is not None and seen.coverage - self._last[1] < self.min_gain:
-                self._failed.append(self._last[0])
             if self._is_failed(a):
                 alternative = self._next_best(seen, pred)
                 a = a if alternative is None else alternative  # None: every pair has failed

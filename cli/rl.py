@@ -1,0 +1,177 @@
+"""`flatcell rl round`: one round of joint RL in one command.
+
+The round is ordinary jobs, so running workers share it and a rerun of the same command
+resumes it (the jobs are found again by their Idempotency-Keys):
+
+1. two `collect` jobs with the parent policy — exploration (σ px of Gaussian noise on each
+   coordinate) and exploitation (the policy as is), sharded like API jobs;
+2. an `rl` job naming the parent and those collect jobs.
+
+This process works on the round's jobs itself (no viewer) beside any workers that are running.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+import zlib
+from typing import Annotated
+
+import typer
+
+rl_app = typer.Typer(help="Reinforcement learning rounds (paper §3.3).", no_args_is_help=True)
+
+
+def round_seed_start(parent: str) -> int:
+    """A parent's round collects on its own seeds, away from the evaluation seeds (5000s),
+    the gap bench's (60000s) and the imitation labels' (100000–200999)."""
+    return 1_000_000 + (zlib.crc32(parent.encode()) % 1000) * 100_000
+
+
+def _work_on(job_ids: list[int], stop: threading.Event) -> None:
+    """Claim and run these jobs (or their shards) one at a time until none is left to claim."""
+    import os
+
+    from sqlalchemy import delete, select
+
+    from flatcell.config import get_settings
+    from flatcell.db.models import Job, WorkerRow
+    from flatcell.jobs.service import claim
+    from worker.runner import Worker
+
+    worker_id, lease_s = f"cli-rl-{os.getpid()}", 10.0
+    w = Worker(get_settings().model_copy(update={"viewer_enabled": False}), worker_id=worker_id,
+               lease_s=lease_s)
+    try:
+        while not stop.is_set():
+            with w.db.session(write=True) as s:
+                ids = list(s.scalars(select(Job.id).where(
+                    (Job.id.in_(job_ids)) | (Job.parent_id.in_(job_ids))).order_by(Job.id)))
+                job = next((j for jid in ids
+                            if (j := claim(s, worker_id, lease_s=lease_s, job_id=jid))), None)
+                claimed = job.id if job else None
+            if claimed is None:
+                return
+            w.run_job(claimed)
+    finally:
+        with w.db.session(write=True) as s:
+            s.execute(delete(WorkerRow).where(WorkerRow.id == w.id))
+        w.close()
+
+
+def _follow_all(job_ids: list[int], label: str) -> dict[int, dict]:
+    """A progress bar over these jobs until all have ended; their status and result."""
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from cli.main import _database, err
+    from flatcell.jobs.service import get_job
+
+    db = _database()
+    columns = (TextColumn("{task.description}"), BarColumn(),
+               TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+               TimeRemainingColumn())
+    with Progress(*columns, console=err) as bar:
+        task = bar.add_task(label, total=None)
+        while True:
+            with db.session() as s:
+                jobs = [get_job(s, j) for j in job_ids]
+                done = sum(j.progress_done for j in jobs)
+                total = sum(j.progress_total for j in jobs)
+                out = {j.id: {"status": j.status.value, "result": j.result, "error": j.error}
+                       for j in jobs}
+            bar.update(task, completed=done, total=total or None)
+            if all(j.status.finished for j in jobs):
+                break
+            time.sleep(0.5)
+    db.dispose()
+    return out
+
+
+def _run(job_ids: list[int], label: str, here: bool) -> dict[int, dict]:
+    from cli.main import _stdout_to_stderr, err
+
+    stop = threading.Event()
+    runner = threading.Thread(target=_work_on, args=(job_ids, stop), daemon=True)
+    with _stdout_to_stderr():
+        if here:
+            runner.start()
+        try:
+            out = _follow_all(job_ids, label)
+        except KeyboardInterrupt:  # the lease lapses; a rerun (or a worker) resumes
+            stop.set()
+            err.print("stopped; run the same command again to resume")
+            raise typer.Exit(130) from None
+        finally:
+            stop.set()
+            if here:
+                runner.join(timeout=60)
+    failed = {k: v for k, v in out.items() if v["status"] != "succeeded"}
+    if failed:
+        for k, v in failed.items():
+            err.print(f"job {k} {v['status']}: {v['error'] or ''}")
+        raise typer.Exit(1)
+    return out
+
+
+@rl_app.command("round")
+def rl_round(
+    parent: Annotated[str, typer.Option(help="the learned/NAME@VERSION the round starts from")],
+    explore_trials: Annotated[int, typer.Option(help="collect trials with exploration noise")]
+    = 500,
+    exploit_trials: Annotated[int, typer.Option(help="collect trials of the policy as is")]
+    = 500,
+    sigma_px: Annotated[float, typer.Option(help="exploration noise per coordinate, px")] = 6.0,
+    max_ops: Annotated[int, typer.Option(help="operations per collect trial at most")] = 5,
+    seed_start: Annotated[int | None, typer.Option(
+        help="the collection's first seed (default: one per parent, see round_seed_start)")]
+    = None,
+    name: Annotated[str, typer.Option(help="the new policy is learned/NAME@next")] = "rl",
+    joint_epochs: Annotated[int, typer.Option(help="joint training passes")] = 3,
+    pretrain_epochs: Annotated[int | None, typer.Option(
+        help="critic pre-training epochs (default: 30 without a parent critic, else 0)")]
+    = None,
+    decision: Annotated[str, typer.Option(help="the new policy's default decision: an, pn, "
+                                          "critic")] = "an",
+    here: Annotated[bool, typer.Option(help="work on the round in this process too (else "
+                                       "only the running workers do)")] = True,
+    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+) -> None:
+    """Collect with PARENT, then train a round of joint RL from it: a new policy version."""
+    from cli.main import _session, err
+    from flatcell.config import get_settings
+    from flatcell.jobs.service import create_job
+
+    start = round_seed_start(parent) if seed_start is None else seed_start
+    common = {"policy": parent, "max_ops": max_ops, "sigma_px": sigma_px}
+    collect = [("explore", {**common, "trials": explore_trials, "seed_start": start,
+                            "explore_fraction": 1.0}),
+               ("exploit", {**common, "trials": exploit_trials,
+                            "seed_start": start + explore_trials, "explore_fraction": 0.0})]
+    shard = get_settings().shard_trials
+    with _session(write=True) as s:
+        ids = [create_job(s, "collect", params, created_by=None, shard_trials=shard,
+                          idempotency_key=f"rl-round {parent} {start} {what}")[0].id
+               for what, params in collect]
+    err.print(f"collect jobs {ids[0]} (exploration) and {ids[1]} (exploitation) with {parent}")
+    _run(ids, "collecting", here)
+    rl_params = {"parent": parent, "collect_jobs": ids, "name": name,
+                 "joint_epochs": joint_epochs, "pretrain_epochs": pretrain_epochs,
+                 "decision": decision}
+    with _session(write=True) as s:
+        rl_id = create_job(s, "rl", rl_params, created_by=None,
+                           idempotency_key=f"rl-round {parent} {start} rl")[0].id
+    err.print(f"rl job {rl_id}")
+    result = _run([rl_id], "training", here)[rl_id]["result"] or {}
+    if as_json:
+        sys.stdout.write(json.dumps({"collect_jobs": ids, "rl_job": rl_id, **result}) + "\n")
+        return
+    err.print(f"registered {result.get('policy')}: dataset {result.get('dataset')}, "
+              f"held-out rank correlation of Q with R {result.get('val_spearman')}")

@@ -1,0 +1,148 @@
+"""RL datasets from what the worker already stores: the steps of named `collect` jobs.
+
+Each executed operation is one tuple (S, a, R):
+
+- S is rebuilt from the step's stored before-image through the same perception the policy
+  used (segmentation, candidate grid) and the same crop, at the networks' size; I_grasp* is
+  filled in later from a policy's PN (`Tuples.grasp`), so a round's data is seen through the
+  policy being trained.
+- a is the action as executed (exploration noise included), normalised like the AN's output.
+- R is the stored reward of that operation (`flatcell.cell.reward`).
+
+Steps that did not execute (the arms refused an unreachable pair, the simulation went
+unstable) have no after-image and no reward: the cloth's response to that pair was never
+observed, so they are left out and counted (`DatasetStats.skipped`). A step is an exploration
+step when noise was drawn for it (its trial ran with σ > 0), else an exploitation step.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from flatcell.config import Settings
+from flatcell.db.models import Step, Trial
+from flatcell.images import read_png
+from flatcell.jobs.service import collect_jobs
+from flatcell.learning.data import crop_for, preprocess
+from flatcell.storage import Store
+from flatcell.vision.candidates import grid_candidates
+from flatcell.vision.segment import segment
+
+
+@dataclass
+class Tuples:
+    seg: np.ndarray  # (N, 1, S, S) float32
+    candidates: np.ndarray  # (N, 1, S, S)
+    mask: np.ndarray  # (N, 1, S, S)
+    action: np.ndarray  # (N, 4) as executed, network-normalised
+    policy_action: np.ndarray  # (N, 4) what the policy chose (the action less its noise)
+    reward: np.ndarray  # (N,)
+    explored: np.ndarray  # (N,) bool
+    trial_ids: np.ndarray  # (N,)
+    grasp: np.ndarray | None = None  # (N, 1, S, S) I_grasp* of the PN it is seen through
+
+    def __len__(self) -> int:
+        return len(self.reward)
+
+    def subset(self, idx: np.ndarray) -> Tuples:
+        return Tuples(self.seg[idx], self.candidates[idx], self.mask[idx], self.action[idx],
+                      self.policy_action[idx], self.reward[idx], self.explored[idx],
+                      self.trial_ids[idx], None if self.grasp is None else self.grasp[idx])
+
+    def tensors(self, device: str = "cpu") -> dict[str, torch.Tensor]:
+        names = ["seg", "candidates", "mask", "action", "policy_action", "reward"]
+        out = {k: torch.from_numpy(np.ascontiguousarray(getattr(self, k))).to(device)
+               for k in names}
+        if self.grasp is not None:
+            out["grasp"] = torch.from_numpy(self.grasp).to(device)
+        return out
+
+
+@dataclass
+class DatasetStats:
+    jobs: list[int]
+    tuples: int
+    explored: int
+    exploited: int
+    mean_reward: float
+    mean_reward_explored: float | None
+    mean_reward_exploited: float | None
+    share_explored: float
+    skipped: dict[str, int] = field(default_factory=dict)  # steps without a reward, by reason
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def stored_steps(session: Session, job_ids: list[int]) -> list[tuple[Step, int]]:
+    """(step, trial id) of every step of these jobs' trials, in trial then step order."""
+    rows = session.execute(
+        select(Step, Trial.id).join(Trial, Step.trial_id == Trial.id)
+        .where(Trial.job_id.in_(job_ids)).order_by(Trial.id, Step.index))
+    return [(step, tid) for step, tid in rows]
+
+
+def _skip_reason(step: Step) -> str | None:
+    if step.status == "ok" and step.reward is not None and step.after_sha is not None:
+        return None
+    return step.stop_reason or ("unstable" if step.error else "not executed")
+
+
+def build_tuples(session: Session, store: Store, settings: Settings, job_ids: list[int], *,
+                 image_size: int, crop_side: int | None) -> tuple[Tuples, DatasetStats]:
+    """The tuples of these collect jobs' executed steps, and their statistics."""
+    collect_jobs(session, job_ids)
+    segs, cands, masks, acts, pacts, rewards, explored, tids = [], [], [], [], [], [], [], []
+    skipped: Counter[str] = Counter()
+    for step, trial_id in stored_steps(session, job_ids):
+        reason = _skip_reason(step)
+        if reason is not None:
+            skipped[reason] += 1
+            continue
+        rgb = read_png(store.step_path(step.before_sha))
+        seg = segment(rgb, min_fraction=settings.min_fabric_fraction,
+                      min_contrast=settings.min_fabric_contrast)
+        grid = grid_candidates(seg.mask, seg.centroid[0], spacing_px=settings.candidate_spacing_px,
+                               band_px=settings.center_band_px)
+        crop = crop_for(seg.mask, image_size, crop_side)
+        grey, m, c = preprocess(seg.seg, seg.mask, grid.all, crop)
+        executed = np.asarray(step.action_px, dtype=float).reshape(2, 2)
+        noise = np.zeros(4) if step.noise_px is None else np.asarray(step.noise_px, dtype=float)
+        chosen = executed - noise.reshape(2, 2)
+        segs.append(grey)
+        masks.append(m)
+        cands.append(c)
+        acts.append(crop.to_unit(executed).ravel())
+        pacts.append(crop.to_unit(chosen).ravel())
+        rewards.append(float(step.reward))  # type: ignore[arg-type]  # checked by _skip_reason
+        explored.append(step.noise_px is not None)
+        tids.append(trial_id)
+    stack = lambda xs: np.stack(xs)[:, None].astype(np.float32)  # noqa: E731
+    if not rewards:
+        raise ValueError(f"the collect jobs {job_ids} hold no executed steps yet")
+    r = np.array(rewards, dtype=np.float32)
+    e = np.array(explored, dtype=bool)
+    data = Tuples(stack(segs), stack(cands), stack(masks), np.array(acts, dtype=np.float32),
+                  np.array(pacts, dtype=np.float32), r, e, np.array(tids))
+    mean = lambda x: round(float(x.mean()), 4) if len(x) else None  # noqa: E731
+    stats = DatasetStats(jobs=list(job_ids), tuples=len(r), explored=int(e.sum()),
+                         exploited=int((~e).sum()), mean_reward=round(float(r.mean()), 4),
+                         mean_reward_explored=mean(r[e]), mean_reward_exploited=mean(r[~e]),
+                         share_explored=round(float(e.mean()), 4), skipped=dict(skipped))
+    return data, stats
+
+
+def split_by_trial(data: Tuples, val_fraction: float, seed: int) -> tuple[Tuples, Tuples]:
+    """Held-out tuples by trial: a trial's operations fall on one side."""
+    trials = np.unique(data.trial_ids)
+    rng = np.random.default_rng(seed)
+    n = max(1, int(round(val_fraction * len(trials)))) if len(trials) > 1 else 0
+    held = set(rng.choice(trials, size=n, replace=False).tolist())
+    is_val = np.array([t in held for t in data.trial_ids], dtype=bool)
+    return data.subset(np.nonzero(~is_val)[0]), data.subset(np.nonzero(is_val)[0])

@@ -1,0 +1,108 @@
+"""The `rl` job: one round of joint RL from a parent policy and the tuples of collect jobs.
+
+Round 1 starts from an imitation policy (no critic): the critic is pre-trained on the
+exploration tuples, then joint training. Round 2 starts from round 1's policy, whose checkpoint
+carries its critic: the critic continues from there and pre-training is skipped (unless asked
+for). The result is registered as learned/NAME@VERSION, its config naming the parent.
+
+Resumable: a round's slow, deterministic first phase (critic pre-training) is saved beside the
+checkpoints when it ends; a worker that takes the job over skips it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+from sqlalchemy import func, select
+
+from flatcell.db.models import Job, PolicyVersion
+from flatcell.errors import InvalidInput
+from flatcell.jobs.service import learned_policy, register_policy_version, set_progress
+from flatcell.learning.critic import CriticConfig, CriticEnsemble, load_critic
+from flatcell.learning.rl import RLConfig, fill_grasp, run_round
+from flatcell.learning.rl_data import build_tuples, split_by_trial
+from flatcell.learning.train import checkpoint_blob, load_checkpoint
+from flatcell.storage import Store
+from worker.context import JobContext
+
+PRETRAIN_EPOCHS = 30  # round 1's critic pre-training when the job leaves it to us
+
+
+def rl_config(p: dict, *, pretrain_epochs: int, image_size: int) -> RLConfig:
+    return RLConfig(critic=CriticConfig(image_size=image_size, members=p["critics"]),
+                    pretrain_epochs=pretrain_epochs, joint_epochs=p["joint_epochs"],
+                    critic_lr=p["critic_lr"], joint_critic_lr=p["joint_critic_lr"],
+                    actor_lr=p["actor_lr"], pn_lr=p["pn_lr"], batch=p["batch"],
+                    alpha=p["alpha"], seed=p["seed"], device=p["device"])
+
+
+def save_rl_checkpoint(path: Path, pn: torch.nn.Module, an: torch.nn.Module,
+                       critic: CriticEnsemble, train_config: dict, rl: RLConfig,
+                       policy: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"pn": pn.state_dict(), "an": an.state_dict(), "critic": critic.state_dict(),
+                "critic_config": critic.cfg.as_dict(), "config": train_config,
+                "rl": rl.as_dict(), "policy": policy}, path)
+
+
+def run_rl(ctx: JobContext, job: Job) -> dict:
+    p = job.params
+    with ctx.db.session() as s:
+        parent = learned_policy(s, p["parent"])
+        if parent is None:
+            raise InvalidInput(f"unknown parent policy {p['parent']!r}")
+        parent_ckpt = ctx.store.path(parent.checkpoint)
+        blob = checkpoint_blob(parent_ckpt)
+        pn, an, train_cfg, _ = load_checkpoint(parent_ckpt)
+        critic = load_critic(blob)
+        pretrain = p["pretrain_epochs"]
+        if pretrain is None:
+            pretrain = 0 if critic is not None else PRETRAIN_EPOCHS
+        cfg = rl_config(p, pretrain_epochs=pretrain, image_size=train_cfg.image_size)
+        if critic is not None and critic.cfg.members != cfg.critic.members:
+            cfg = replace(cfg, critic=critic.cfg)  # the parent's ensemble
+        data, stats = build_tuples(s, ctx.store, ctx.settings, p["collect_jobs"],
+                                   image_size=train_cfg.image_size,
+                                   crop_side=train_cfg.crop_side)
+    with ctx.db.session(write=True) as s:
+        set_progress(s, job.id, 0, cfg.pretrain_epochs + cfg.joint_epochs)
+    fill_grasp(pn, data)
+    train, val = split_by_trial(data, cfg.val_fraction, cfg.seed)
+    phase_file = ctx.store.path(f"checkpoints/rl-job-{job.id}-pretrained.pt")
+    if phase_file.exists():  # taken over after pre-training: continue from its critic
+        critic = load_critic(checkpoint_blob(phase_file))
+        cfg = replace(cfg, pretrain_epochs=0)
+    done = 0
+
+    def progress(phase: str, epoch: int, total: int, metrics: dict[str, float]) -> None:
+        nonlocal done
+        ctx.check()
+        done += 1
+        ctx.view("show_status", job_id=job.id, kind="rl", trial=None, step=done,
+                 coverage=None, reward=None, policy=p["parent"])
+        with ctx.db.session(write=True) as s:
+            set_progress(s, job.id, done)
+
+    def pretrained(c: CriticEnsemble) -> None:
+        phase_file.parent.mkdir(parents=True, exist_ok=True)
+        torch.save({"critic": c.state_dict(), "critic_config": c.cfg.as_dict()}, phase_file)
+
+    result = run_round(pn, an, critic, train, val, cfg, progress, on_pretrained=pretrained)
+    options = {"decision": p["decision"], "avoid_repeats": True, "tta": False}
+    with ctx.db.session(write=True) as s:
+        version = (s.scalar(select(func.max(PolicyVersion.version))
+                            .where(PolicyVersion.name == p["name"])) or 0) + 1
+        rel = Store.checkpoint_rel(p["name"], version)
+        save_rl_checkpoint(ctx.store.path(rel), result.pn, result.an, result.critic,
+                           blob["config"], cfg, options)
+        config = {**blob["config"], "parent": p["parent"], "critic": True}
+        summary = {"parent": p["parent"], "dataset": stats.as_dict(), **result.figures,
+                   "seconds": result.seconds}
+        row = register_policy_version(s, name=p["name"], version=version, checkpoint=rel,
+                                      config={**config, "rl": cfg.as_dict(), "policy": options},
+                                      summary=summary, curves=result.curves, job_id=job.id)
+        name = row.policy_name
+    phase_file.unlink(missing_ok=True)
+    return {"policy": name, **summary}
