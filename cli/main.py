@@ -24,6 +24,7 @@ from flatcell.config import get_settings
 if TYPE_CHECKING:
     from sqlalchemy.orm import Session
 
+    from flatcell.db.models import Job
     from flatcell.db.session import Database
 
 app = typer.Typer(help="flatcell: dual-arm fabric flattening.", no_args_is_help=True)
@@ -221,7 +222,7 @@ def bootstrap(
     from sqlalchemy import func, select
 
     from flatcell.auth import create_key
-    from flatcell.db.models import Annotator, Image, Job
+    from flatcell.db.models import Annotator, Image, Job, Role
     from flatcell.jobs.service import create_job
 
     settings = get_settings()
@@ -231,10 +232,15 @@ def bootstrap(
         if session.scalar(select(func.count(Annotator.id))) == 0:
             lines = [f"{role:<13} {create_key(session, name, role)[1]}"
                      for name, role in (("admin", "admin"), ("supervisor", "supervisor"),
-                                        ("demonstrator", "demonstrator"))]
+                                        ("demonstrator", "demonstrator"), ("client", "client"))]
             keyfile.parent.mkdir(parents=True, exist_ok=True)
             keyfile.write_text("\n".join(lines) + "\n")
             os.chmod(keyfile, 0o600)
+        elif keyfile.exists() and session.scalar(select(func.count(Annotator.id)).where(
+                Annotator.role == Role.client)) == 0:
+            # A database bootstrapped before starter keys had a client (REST scripts' role).
+            with keyfile.open("a") as f:
+                f.write(f"{'client':<13} {create_key(session, 'client', 'client')[1]}\n")
         empty = (session.scalar(select(func.count(Image.id))) == 0
                  and session.scalar(select(func.count(Job.id))) == 0)
         if empty and generate and not synthetic:
@@ -385,28 +391,86 @@ def jobs_submit(
         _follow(job_id)
 
 
-def _follow(job_id: int) -> None:
+def _fine_progress(s: Session, job: Job) -> float:
+    """Progress in the job's own units, with the operations of its running trials as fractions
+    of a trial (a flatten job's bar moves every operation, not once per trial)."""
+    from sqlalchemy import func, select
+
+    from flatcell.db.models import Step, Trial
+
+    done = float(job.progress_done)
+    max_ops = int(job.params.get("max_ops") or 0)
+    if job.kind in ("flatten", "collect", "evaluate") and max_ops and not job.status.finished:
+        steps = s.scalar(select(func.count(Step.id)).join(Trial).where(
+            Trial.job_id == job.id, Trial.status == "running")) or 0
+        done += min(steps / max_ops, 0.99)
+    return done
+
+
+def _latest(job: Job) -> str:
+    """A train job's last epoch as a few words (its losses), else ''."""
+    latest = (job.result or {}).get("latest") if not job.status.finished else None
+    if not latest:
+        return ""
+    losses = " ".join(f"{k} {v:.4g}" for k, v in latest.items()
+                      if k not in ("network", "epoch", "epochs") and isinstance(v, float))
+    return f" · {latest['network']} epoch {latest['epoch']}/{latest['epochs']} {losses}"
+
+
+def _summary(job: Job) -> str:
+    """The result of a finished job in one line (the JSON stays on stdout)."""
+    r = job.result or {}
+    if "trials" in r:
+        return (f"{r['trials']} trials, {r.get('successes', 0)} succeeded, "
+                f"{r.get('mean_operations', 0)} operations each on average")
+    if "rows" in r:
+        return "; ".join(f"{x['policy']} on {x['fabric']}: final {x['final_success_rate']:.0%}, "
+                         f"one-op {x['one_op_success_rate']:.0%}, "
+                         f"{x['mean_operations']} ops" for x in r["rows"])
+    if "policy" in r:
+        return f"registered {r['policy']} from {r.get('samples')} samples in {r.get('seconds')} s"
+    return ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in r.items()
+                     if isinstance(v, int | float | str))
+
+
+def _follow(job_id: int, *, echo_result: bool = True) -> None:
+    """A progress bar (with operations inside trials, a train job's losses, an ETA) until the
+    job ends; then its status and result summary on stderr and its result JSON on stdout."""
     import time
 
-    from rich.progress import Progress
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     from flatcell.jobs.service import get_job
 
     db = _database()
-    with Progress(console=err, transient=False) as bar:
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
+    with Progress(*columns, console=err, transient=False) as bar:
         task = bar.add_task(f"job {job_id}", total=None)
         while True:
             with db.session() as s:
                 job = get_job(s, job_id)
-                status, done, total = job.status, job.progress_done, job.progress_total
-                error = job.error
-            bar.update(task, completed=done, total=total or None,
-                       description=f"job {job_id} {status.value}")
+                status, total, error = job.status, job.progress_total, job.error
+                done = _fine_progress(s, job)
+                desc = f"job {job_id} {job.kind} {status.value}{_latest(job)}"
+                result = job.result
+                summary = _summary(job) if status.finished else ""
+            bar.update(task, completed=done, total=total or None, description=desc)
             if status.finished:
                 break
             time.sleep(0.5)
     db.dispose()
-    err.print(f"job {job_id} {status.value}" + (f": {escape(error)}" if error else ""))
+    err.print(f"job {job_id} {status.value}" + (f": {escape(error)}" if error else "")
+              + (f": {escape(summary)}" if summary and not error else ""))
+    if result is not None and echo_result:
+        typer.echo(json.dumps(result))
     if status.value != "succeeded":
         raise typer.Exit(1)
 
@@ -487,7 +551,7 @@ def train(
     runner = threading.Thread(target=w.run_job, args=(job_id,), daemon=True)
     runner.start()
     try:
-        _follow(job_id)
+        _follow(job_id, echo_result=False)
     finally:
         runner.join(timeout=30)
     with _session() as s:
@@ -601,7 +665,7 @@ def evaluate(
     with _stdout_to_stderr():
         runner.start()
         try:
-            _follow(job_id)
+            _follow(job_id, echo_result=False)
         except KeyboardInterrupt:  # cancel rather than leave a running job to lapse to a worker
             with _session(write=True) as s:
                 if not get_job(s, job_id).status.finished:

@@ -135,7 +135,7 @@ def test_bootstrap_a_second_time_changes_nothing(settings: Settings) -> None:
     assert sqlite_dump(settings) == db_after  # not a row added, changed or removed
     assert data_files(settings) == files_after
 
-    # What the one bootstrap made: three working keys, the seeded images, no job, the policies.
+    # What the one bootstrap made: four working keys (a client's for REST scripts), the seeded images, no job, the policies.
     import hashlib
 
     db = Database(settings)
@@ -143,7 +143,7 @@ def test_bootstrap_a_second_time_changes_nothing(settings: Settings) -> None:
         roles = sorted(s.scalars(select(Annotator.role)))
         keys = [line.split()[1] for line in starter.splitlines()]
         assert sorted(resolve_key(s, k).role.value for k in keys) == \
-            sorted(r.value for r in roles) == ["admin", "demonstrator", "supervisor"]
+            sorted(r.value for r in roles) == ["admin", "client", "demonstrator", "supervisor"]
         shas = sorted(s.scalars(select(Image.sha256).where(Image.source == "synthetic")))
         assert s.scalar(select(func.count(Job.id))) == 0  # --synthetic: nothing to render
         shipped = {(v.name, v.version) for v in s.scalars(select(PolicyVersion))}
@@ -170,6 +170,29 @@ def test_jobs_commands(settings: Settings) -> None:
     assert again.returncode == 2 and "already cancelled" in again.stderr
     missing = run(settings, "jobs", "show", "99", ok=False)
     assert missing.returncode == 2 and "job 99 does not exist" in missing.stderr
+
+
+def test_jobs_submit_follows_to_the_result(settings: Settings, tmp_path: Path,
+                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    from tests.worker.helpers import start_worker, stop
+
+    monkeypatch.setenv("FLATCELL_VIEWER_ENABLED", "false")
+    worker = start_worker(settings, lease_s=5, log=tmp_path / "worker.log")
+    try:
+        out = run(settings, "jobs", "submit", "flatten", "-p", "policy=random", "-p", "trials=1",
+                  "-p", "max_ops=2", "-p", "seed_start=5")
+    finally:
+        stop(worker)
+    job_id, result = out.stdout.strip().splitlines()
+    assert json.loads(result)["trials"] == 1  # the result, not only the bar
+    assert f"job {job_id} succeeded: 1 trials, " in out.stderr
+    assert "ETA" in out.stderr
+
+
+def test_train_refuses_a_projection_loss_it_would_never_use(settings: Settings) -> None:
+    bad = run(settings, "jobs", "submit", "train", "-p", "an_epochs=10", "--no-follow", ok=False)
+    assert bad.returncode == 2
+    assert "proj_from_epoch 31 is past an_epochs 10" in bad.stderr
 
 
 def stored_seed_lists(settings: Settings) -> dict[str, list[int]]:

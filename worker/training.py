@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict
 
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
 
 from flatcell.db.models import AnnotationSource, Job, PolicyVersion
 from flatcell.errors import InvalidInput
@@ -51,10 +51,15 @@ def run_train(ctx: JobContext, job: Job) -> dict:
 
     def progress(net: str, epoch: int, total: int, metrics: dict[str, float]) -> None:
         nonlocal done
-        ctx.check()
+        ctx.between()  # the cell is idle while training: executed labels may run now
         done += 1
+        latest = {"network": net, "epoch": epoch, "epochs": total,
+                  **{k: round(float(v), 6) for k, v in metrics.items()}}
         with ctx.db.session(write=True) as s:
             set_progress(s, job.id, done)
+            # the latest epoch's losses, for the event stream and the CLI (the final result
+            # replaces them)
+            s.execute(update(Job).where(Job.id == job.id).values(result={"latest": latest}))
 
     trained = train_both(train, val, cfg, progress, pn=pn)
     with ctx.db.session(write=True) as s:

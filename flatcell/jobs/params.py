@@ -209,6 +209,16 @@ class TrainParams(_Params):
     seed: int = Field(0, ge=0, le=INT32_MAX)
     device: Literal["cpu", "cuda"] = "cpu"
 
+    @model_validator(mode="after")
+    def _projection_reached(self) -> TrainParams:
+        # Epochs count from 1: from proj_from_epoch on, the AN's loss adds L_proj.
+        if self.use_projection and self.proj_from_epoch > self.an_epochs:
+            raise ValueError(
+                f"proj_from_epoch {self.proj_from_epoch} is past an_epochs {self.an_epochs}: "
+                "the projection loss would never be used; set proj_from_epoch to at most "
+                "an_epochs, or use_projection to false")
+        return self
+
     @field_validator("image_size")
     @classmethod
     def _pow2(cls, v: int) -> int:

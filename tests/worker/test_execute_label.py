@@ -131,3 +131,13 @@ def test_a_busy_worker_executes_a_label_between_operations_and_its_trial_is_unch
         assert s.get(Job, busy).status == JobStatus.succeeded  # type: ignore[union-attr]
     # the cell was put back after the label: the trial is the one it would have been
     assert coverages(db, busy) == coverages(db, alone)
+
+
+def test_label_oracle_on_queued_images_reports_the_labels_it_added(
+        quiet: Settings, db: Database) -> None:
+    submit(db, "generate", count=1, seed_start=730)
+    labelled = submit(db, "label-oracle", count=1, seed_start=730)
+    Worker(quiet, lease_s=5).run(exit_when_idle=True)
+    with db.session() as s:
+        job = s.get(Job, labelled)
+        assert job is not None and job.result == {"images_added": 0, "labels_added": 1}

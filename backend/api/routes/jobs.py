@@ -157,8 +157,9 @@ def _job_visible(db: DatabaseDep, user: JobClient, job_id: IdPath) -> None:
 @router.get("/jobs/{job_id}/events", response_class=EventSourceResponse)
 async def job_events(request: Request, db: DatabaseDep, user: JobClient, job_id: IdPath,
                      _: Annotated[None, Depends(_job_visible)]) -> AsyncIterator[ServerSentEvent]:
-    """Server-sent events: `progress` when it changes, `step` for each finished operation,
-    then `end` with the final status."""
+    """Server-sent events: `progress` when it changes (a train job's with `latest`: the
+    network, epoch and losses of the epoch just finished), `step` for each finished
+    operation, then `end` with the final status."""
     last_step, last_progress = 0, None
     checked = asyncio.get_running_loop().time()
     while True:
@@ -173,9 +174,11 @@ async def job_events(request: Request, db: DatabaseDep, user: JobClient, job_id:
         progress = (job.status.value, job.progress_done, job.progress_total)
         if progress != last_progress:
             last_progress = progress
+            latest = (job.result or {}).get("latest") if not job.status.finished else None
             yield ServerSentEvent(event="progress", data={
                 "status": job.status.value, "done": job.progress_done,
-                "total": job.progress_total})
+                "total": job.progress_total,
+                **({"latest": latest} if latest else {})})  # a train job's epoch losses
         if job.status.finished:
             yield ServerSentEvent(event="end", data=job.model_dump(mode="json"))
             return
