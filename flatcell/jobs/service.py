@@ -16,6 +16,7 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import json
+import math
 from collections.abc import Callable
 
 from sqlalchemy import ColumnElement, func, or_, select, update
@@ -405,5 +406,5 @@ def register_policy_version(session: Session, *, name: str, version: int, checkp
         for metric, values in curve.items():
             session.add_all(TrainingMetric(policy_id=row.id, network=net, name=metric,
                                            epoch=i + 1, value=float(v))
-                            for i, v in enumerate(values))
+                            for i, v in enumerate(values) if math.isfinite(v))  # nan: no point
     return row

@@ -279,9 +279,11 @@ def run_round(pn: ProposalNet, an: ActionNet, critic: CriticEnsemble | None, dat
     an.eval()
     critic.eval()
     seconds = {"pretrain": round(t1 - t0, 1), "joint": round(t2 - t1, 1)}
+    finite = lambda v: None if v is None or not np.isfinite(v) else round(float(v), 4)  # noqa: E731
     figures: dict[str, float | int | None] = {
-        "pretrain_val_spearman": pre_val.get("val_spearman"),
-        "val_spearman": joint_val.get("val_spearman"), "val_mse": joint_val.get("val_mse"),
+        "pretrain_val_spearman": finite(pre_val.get("val_spearman")),
+        "val_spearman": finite(joint_val.get("val_spearman")),
+        "val_mse": finite(joint_val.get("val_mse")),
         "train_tuples": len(data), "val_tuples": len(val),
         "pretrain_iterations": len(curves.get("critic", {}).get("critic_loss", []))
         - len(curves.get("actor", {}).get("actor_loss", [])),

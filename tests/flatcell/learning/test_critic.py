@@ -8,8 +8,14 @@ import torch
 
 from flatcell.learning.critic import Critic, CriticConfig, CriticEnsemble
 from flatcell.learning.networks import ActionNet, ProposalNet
-from flatcell.learning.rl import RLConfig, actor_loss, actor_parameters, fill_grasp, run_round, \
-    spearman
+from flatcell.learning.rl import (
+    RLConfig,
+    actor_loss,
+    actor_parameters,
+    fill_grasp,
+    run_round,
+    spearman,
+)
 from flatcell.learning.rl_data import Tuples, split_by_trial
 
 SIZE = 16
