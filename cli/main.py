@@ -520,6 +520,8 @@ def train(
     projection: Annotated[bool, typer.Option(help="use the projection loss")] = True,
     sources: Annotated[str, typer.Option(help="human, oracle or human,oracle")] = "human,oracle",
     max_samples: Annotated[int | None, typer.Option()] = None,
+    min_human_reward: Annotated[float | None, typer.Option(
+        help="leave out human labels whose executed reward is lower")] = None,
     pn_from: Annotated[str | None, typer.Option(help="reuse learned/NAME@V's PN")] = None,
     pn_width: Annotated[int, typer.Option(help="PN base width (authors: 16)")] = 16,
     pn_batch: int = 32,
@@ -543,7 +545,7 @@ def train(
               "max_samples": max_samples, "device": device, "seed": seed,
               "pn_from": pn_from, "pn_width": pn_width, "pn_batch": pn_batch,
               "an_batch": an_batch, "pn_lr": pn_lr, "an_lr": an_lr,
-              "min_grasp_radius": min_grasp_radius}
+              "min_grasp_radius": min_grasp_radius, "min_human_reward": min_human_reward}
     w = Worker(get_settings(), worker_id=f"cli-train-{os.getpid()}")
     with _session(write=True) as s:  # created and claimed at once: no worker can take it
         job_id = create_job(s, "train", params, created_by=None)[0].id

@@ -8,11 +8,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import or_, select
 from sqlalchemy.orm import Session, joinedload
 
 from flatcell.config import Settings
-from flatcell.db.models import Annotation, AnnotationKind, AnnotationSource, Review
+from flatcell.db.models import (
+    Annotation,
+    AnnotationKind,
+    AnnotationSource,
+    LabelExecution,
+    Review,
+)
 from flatcell.images import read_png
 from flatcell.storage import Store
 from flatcell.vision.maps import candidate_map, grasp_map
@@ -30,16 +36,25 @@ class Sample:
     right: tuple[int, int]
 
 
-def exportable(session: Session, *, sources: tuple[AnnotationSource, ...]) -> list[Annotation]:
-    """Live labels, not rejected in review, from the given sources, oldest first."""
-    return list(session.scalars(
+def exportable(session: Session, *, sources: tuple[AnnotationSource, ...],
+               min_human_reward: float | None = None) -> list[Annotation]:
+    """Live labels, not rejected in review, from the given sources, oldest first. With
+    ``min_human_reward``, human labels whose execution on the simulated cell measured a lower
+    reward are left out (labels never executed stay)."""
+    query = (
         select(Annotation)
         .options(joinedload(Annotation.image), joinedload(Annotation.left),
                  joinedload(Annotation.right), joinedload(Annotation.annotator))
         .where(Annotation.kind == AnnotationKind.label, Annotation.undone_at.is_(None),
                Annotation.review != Review.rejected, Annotation.source.in_(sources))
         .order_by(Annotation.id)
-    ).unique())
+    )
+    if min_human_reward is not None:
+        query = query.outerjoin(LabelExecution, LabelExecution.annotation_id == Annotation.id) \
+            .where(or_(Annotation.source != AnnotationSource.human,
+                       LabelExecution.reward.is_(None),
+                       LabelExecution.reward >= min_human_reward))
+    return list(session.scalars(query).unique())
 
 
 def samples(annotations: list[Annotation], store: Store, settings: Settings) -> Iterator[Sample]:

@@ -26,7 +26,8 @@ def run_train(ctx: JobContext, job: Job) -> dict:
                       pn_lr=p["pn_lr"], an_lr=p["an_lr"],
                       seed=p["seed"], device=p["device"])
     with ctx.db.session() as s:
-        anns = exportable(s, sources=tuple(AnnotationSource(x) for x in p["sources"]))
+        anns = exportable(s, sources=tuple(AnnotationSource(x) for x in p["sources"]),
+                          min_human_reward=p.get("min_human_reward"))
         if p["max_samples"]:
             anns = anns[: p["max_samples"]]
         if len(anns) < 2:

@@ -204,6 +204,9 @@ class TrainParams(_Params):
     pn_lr: float = Field(1e-3, gt=0, le=1, description="paper: 5e-4")
     an_lr: float = Field(3e-4, gt=0, le=1, description="paper: 1e-4")
     max_samples: int | None = Field(None, ge=2, le=INT32_MAX)
+    min_human_reward: float | None = Field(
+        None, ge=-100, le=100, description="leave out human labels whose execution on the "
+        "simulated cell measured a lower reward (labels never executed stay)")
     pn_from: PolicyName | None = Field(None, description="reuse the PN of learned/NAME@VERSION "
                                        "(same data and seed: an AN-only ablation)")
     seed: int = Field(0, ge=0, le=INT32_MAX)

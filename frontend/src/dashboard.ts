@@ -6,6 +6,7 @@ import { Evaluations } from "./evaluations";
 import { openStream } from "./events";
 import { errorMessage, headerHtml, when } from "./html";
 import { navHtml } from "./routes";
+import { Labellers } from "./labellers";
 import { isActive, JobStore, jobSummary, pickJob, progressText, type Selection } from "./jobs";
 import { NewJob } from "./newjob";
 import { TrialView } from "./trialview";
@@ -69,6 +70,7 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
         <section id="viewer3d" class="panel"></section>
         <section id="evaluations" class="panel"></section>
         <section id="curves" class="panel"></section>
+        <section id="labellers" class="panel"></section>
       </div>
     </main>`;
   const q = <T extends HTMLElement>(s: string) => root.querySelector<T>(s)!;
@@ -80,6 +82,7 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
   const trialView = new TrialView(q("#trial"), cfg, (trialId, stepIndex) => void viewer.replay(trialId, stepIndex));
   const evaluations = new Evaluations(q("#evaluations"));
   const curves = new Curves(q("#curves"));
+  const labellers = new Labellers(q("#labellers"));
   const newJob = new NewJob(q("#new-job-panel"), (job) => {
     // The new job is shown at once and followed (a manual choice: a newer running job elsewhere
     // does not take it over).
@@ -160,6 +163,7 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
       if (job.kind === "evaluate") void evaluations.load();
       if (job.kind === "train") {
         void curves.load();
+  void labellers.load();
         void newJob.load(); // its policy is offered now
       }
     }
@@ -214,5 +218,6 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
     trialView.destroy();
     viewer.stop();
     curves.destroy();
+    labellers.destroy();
   };
 }
