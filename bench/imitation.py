@@ -6,8 +6,9 @@ variants from the same start — the AN's raw points, the AN snapped to candidat
 alone (the authors' fallback) — each executed once: one-operation success, the coverage after,
 and how far each point lands from the label (pixels and candidate spacings).
 
-Checkpoints: the shipped `learned/il@1` (models/), plus any named in
-``FLATCELL_BENCH_CHECKPOINTS`` as ``name=path,name=path``.
+Checkpoints: the shipped policies (models/), plus any named in
+``FLATCELL_BENCH_CHECKPOINTS`` as ``name=path,name=path``; ``FLATCELL_BENCH_VARIANTS``
+(comma-separated names of ``VARIANTS``) runs only those decisions.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 
 from flatcell.cell import SUCCESS_COVERAGE, Action
 from flatcell.config import default
+from flatcell.learning.train import checkpoint_blob
 from flatcell.perception import perceive
 from flatcell.policies.learned import LearnedPolicy
 from flatcell.policies.shipped import SHIPPED
@@ -37,6 +39,11 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "an_raw_tta": {"decision": "an", "snap": False, "tta": True},
     "an_snapped_tta": {"decision": "an", "snap": True, "tta": True},
     "pn_alone_tta": {"decision": "pn", "tta": True},
+    # RL checkpoints only (they carry a critic): the critic picks among the AN's pair, the
+    # PN-map pair and the PN map's top-k pairs.
+    "critic_k4": {"decision": "critic", "top_k": 4},
+    "critic_k8": {"decision": "critic", "top_k": 8},
+    "critic_k16": {"decision": "critic", "top_k": 16},
 }
 
 
@@ -46,6 +53,10 @@ def checkpoints() -> dict[str, Path]:
         name, _, path = item.partition("=")
         found[name] = Path(path)
     return found
+
+
+def has_critic(path: Path) -> bool:
+    return "critic" in checkpoint_blob(path)
 
 
 def _summary(after: list[float], dist: list[float]) -> dict[str, float]:
@@ -61,8 +72,15 @@ def run(quick: bool = False, n: int | None = None) -> dict[str, Any]:
     n = n or (2 if quick else 50)
     seeds = list(range(HELD_OUT_SEED, HELD_OUT_SEED + n))
     nets = checkpoints()
-    policies = {(name, v): LearnedPolicy(path, avoid_repeats=False, **opts)
-                for name, path in nets.items() for v, opts in VARIANTS.items()}
+    wanted = [v for v in os.environ.get("FLATCELL_BENCH_VARIANTS", "").split(",") if v]
+    variants = {v: o for v, o in VARIANTS.items() if not wanted or v in wanted}
+    policies = {}
+    for name, path in nets.items():
+        for v, opts in variants.items():
+            policy = LearnedPolicy(path, avoid_repeats=False, **opts) \
+                if opts["decision"] != "critic" or has_critic(path) else None
+            if policy is not None:
+                policies[(name, v)] = policy
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as lib:
         cell = SimCell("I", library=Path(lib))  # a seed's second reset is the same state

@@ -704,7 +704,10 @@ def evaluate(
 def ship(
     policy: Annotated[str, typer.Argument(help="the trained learned/NAME@V")],
     out: Annotated[Path, typer.Option(help="where the shippable file goes")],
-    decision: Annotated[str, typer.Option(help="an (the paper) or pn (the PN map alone)")] = "an",
+    decision: Annotated[str, typer.Option(help="an (the paper), pn (the PN map alone) or "
+                                          "critic (RL policies: the critic chooses)")] = "an",
+    top_k: Annotated[int, typer.Option(help="decision=critic: PN-map pairs the critic scores")]
+    = 8,
     avoid_repeats: Annotated[bool,
                              typer.Option(help="never repeat a pull that did nothing")] = True,
     tta: Annotated[bool, typer.Option(help="average over the image's flips")] = False,
@@ -712,11 +715,12 @@ def ship(
     """Pack a trained policy for the repository: half-precision weights, settings, curves."""
     from flatcell.policies.shipped import pack
 
-    if decision not in ("an", "pn"):
-        _fail(f"unknown decision {decision!r}; use an or pn")
+    if decision not in ("an", "pn", "critic"):
+        _fail(f"unknown decision {decision!r}; use an, pn or critic")
     with _session() as s:
         size = pack(s, get_settings().data_dir, policy, out,
-                    options={"decision": decision, "avoid_repeats": avoid_repeats, "tta": tta})
+                    options={"decision": decision, "avoid_repeats": avoid_repeats, "tta": tta,
+                             "top_k": top_k})
     err.print(f"{policy} → {out} ({size / 2**20:.1f} MiB)")
 
 

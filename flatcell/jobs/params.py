@@ -52,7 +52,8 @@ LEARNED_PREFIX = "learned/"
 LEARNED_OPTIONS: dict[str, tuple[str, ...]] = {"decision": ("an", "pn", "critic"),
                                                "snap": ("true", "false"),
                                                "avoid_repeats": ("true", "false"),
-                                               "tta": ("true", "false")}
+                                               "tta": ("true", "false"),
+                                               "top_k": tuple(str(k) for k in range(1, 65))}
 
 
 class LearnedOptions(TypedDict, total=False):
@@ -62,21 +63,23 @@ class LearnedOptions(TypedDict, total=False):
     snap: bool
     avoid_repeats: bool
     tta: bool
+    top_k: int
 
 
 def parse_learned(name: str) -> tuple[str, LearnedOptions]:
     """learned/NAME@V[?key=value&...] → (learned/NAME@V, options); ValueError naming the fault."""
     base, _, query = name.partition("?")
-    options: dict[str, str | bool] = {}
+    options: dict[str, str | bool | int] = {}
     for item in filter(None, query.split("&")):
         key, _, value = item.partition("=")
         if key not in LEARNED_OPTIONS:
             raise ValueError(
                 f"unknown option {key!r} of {base}; choose from {sorted(LEARNED_OPTIONS)}")
         if value not in LEARNED_OPTIONS[key]:
-            raise ValueError(
-                f"{key}={value!r} in {name!r}: choose from {list(LEARNED_OPTIONS[key])}")
-        options[key] = value if key == "decision" else value == "true"
+            allowed = "1 to 64" if key == "top_k" else list(LEARNED_OPTIONS[key])
+            raise ValueError(f"{key}={value!r} in {name!r}: choose from {allowed}")
+        options[key] = value if key == "decision" else int(value) if key == "top_k" \
+            else value == "true"
     return base, cast(LearnedOptions, options)  # keys and values checked above
 
 

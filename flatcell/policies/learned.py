@@ -72,7 +72,7 @@ class LearnedPolicy(Policy):
         self.avoid_repeats = own.get("avoid_repeats", True) if avoid_repeats is None \
             else avoid_repeats
         self.tta = own.get("tta", False) if tta is None else tta
-        self.top_k = own.get("top_k", 16) if top_k is None else top_k
+        self.top_k = own.get("top_k", 8) if top_k is None else top_k
         self.critic = load_critic(checkpoint_blob(checkpoint, device), device)
         if self.decision == "critic" and self.critic is None:
             raise ValueError(f"{name} has no critic (only RL policies do): decision=critic "

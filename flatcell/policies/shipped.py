@@ -35,7 +35,8 @@ class Shipped:
         return f"learned/{self.name}@{self.version}"
 
 
-SHIPPED = (Shipped("il", 1, MODELS / "il-1.pt"),)
+SHIPPED = (Shipped("il", 1, MODELS / "il-1.pt"), Shipped("rl", 1, MODELS / "rl-1.pt"),
+           Shipped("rl", 2, MODELS / "rl-2.pt"))
 
 
 def register_shipped(session: Session, data_dir: Path) -> list[str]:
@@ -49,9 +50,11 @@ def register_shipped(session: Session, data_dir: Path) -> list[str]:
         rel = Store.checkpoint_rel(item.name, item.version)
         (data_dir / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(item.path, data_dir / rel)
+        rl = {"critic": True, "parent": blob["summary"].get("parent"), "rl": blob["rl"]} \
+            if "critic" in blob else {}
         register_policy_version(
             session, name=item.name, version=item.version, checkpoint=rel,
-            config={**blob["config"], "policy": blob.get("policy", {})},
+            config={**blob["config"], **rl, "policy": blob.get("policy", {})},
             summary={**blob.get("summary", {}), "shipped": item.path.name},
             curves=blob.get("curves", {}))
         added.append(item.policy_name)
@@ -67,12 +70,13 @@ def pack(session: Session, data_dir: Path, policy: str, out: Path, *,
         raise InvalidInput(f"unknown policy {policy!r}")
     blob = torch.load(data_dir / row.checkpoint, map_location="cpu", weights_only=True)
     half = {net: {k: v.half() if v.is_floating_point() else v for k, v in blob[net].items()}
-            for net in ("pn", "an")}
+            for net in ("pn", "an", "critic") if net in blob}
+    extra = {k: blob[k] for k in ("critic_config", "rl") if k in blob}  # RL policies
     curves: dict[str, dict[str, list[float]]] = {}
     for m in session.scalars(select(TrainingMetric).where(TrainingMetric.policy_id == row.id)
                              .order_by(TrainingMetric.epoch)):
         curves.setdefault(m.network, {}).setdefault(m.name, []).append(m.value)
     out.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({**half, "config": blob["config"], "policy": options, "curves": curves,
+    torch.save({**half, **extra, "config": blob["config"], "policy": options, "curves": curves,
                 "summary": {**(row.summary or {}), "trained_as": policy}}, out)
     return out.stat().st_size

@@ -12,6 +12,9 @@ export interface Series {
   metrics: { name: string; points: { x: number; y: number }[] }[];
 }
 
+/** RL rounds log the critic and the actor per training iteration, the rest per epoch. */
+const PER_ITERATION = new Set(["critic", "actor"]);
+
 /** Metric points grouped by network (pn, an, critic, then others) and metric, by epoch. */
 export function curveSeries(points: MetricPoint[]): Series[] {
   const nets = new Map<string, Map<string, { x: number; y: number }[]>>();
@@ -118,7 +121,7 @@ export class Curves {
         const chart = lineChart(
           canvas,
           s.metrics.map((m, k) => ({ label: m.name, data: m.points, borderColor: colour(k), backgroundColor: colour(k) })),
-          { xTitle: "epoch" },
+          { xTitle: PER_ITERATION.has(s.network) ? "iteration" : "epoch" },
         );
         if (chart) this.charts.push(chart);
       });
