@@ -66,6 +66,12 @@ def _imitation(quick: bool) -> dict[str, Any]:
     return run(quick=quick)
 
 
+def _labeller(quick: bool) -> dict[str, Any]:
+    from bench.labeller import run
+
+    return run(quick=quick)
+
+
 BENCHES: dict[str, Callable[[bool], dict[str, Any]]] = {
     "policy": _policy,
     "queue": _queue,
@@ -77,4 +83,5 @@ BENCHES: dict[str, Callable[[bool], dict[str, Any]]] = {
     "load": _load,
     "scale": _scale,
     "disk": _disk,
+    "labeller": _labeller,
 }

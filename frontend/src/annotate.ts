@@ -76,6 +76,7 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
   let emptyTimer: number | undefined;
   let resultFor = 0; // the annotation whose result is shown or awaited
   let mounted = true;
+  let pending: Promise<unknown> = Promise.resolve(); // the last submit, until it is answered
 
   const say = (text: string, error = false) => {
     status.textContent = text;
@@ -96,8 +97,11 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
     return { task: res.task, img: await loadImage(res.task.image.png_url) };
   }
 
-  function prefetch(): void {
-    next = current ? fetchTask([current.task.image.id]).catch(() => null) : null;
+  /** Ask for the image after the one on screen; after `first` (a submit still on its way,
+   * so the server cannot hand the submitted image back). */
+  function prefetch(first: Promise<unknown> = Promise.resolve()): void {
+    const id = current?.task.image.id;
+    next = id === undefined ? null : first.catch(() => null).then(() => fetchTask([id])).catch(() => null);
   }
 
   function show(loaded: Loaded | null, points: sel.Selection = sel.empty): void {
@@ -289,17 +293,28 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
       say(selection.left ? "Pick the right point first." : "Pick the left point first.", true);
       return;
     }
-    await guarded(async () => {
-      const label = await postJson<{ id: number; execution_url: string | null }>("/api/annotation/submit", {
-        lease_token: current!.task.lease_token,
-        left_candidate_id: selection.left!.id,
-        right_candidate_id: selection.right!.id,
-        lead_time_s: leadTime(),
-        suggestion,
-      });
-      await advance();
-      if (label.execution_url) void watchResult(label.id, label.execution_url);
+    // The next image (prefetched) goes on screen at once; the label is sent beside it, and a
+    // refusal (an expired lease) is reported when it comes back.
+    const imageId = current.task.image.id;
+    const posting = postJson<{ id: number; execution_url: string | null }>("/api/annotation/submit", {
+      lease_token: current.task.lease_token,
+      left_candidate_id: selection.left!.id,
+      right_candidate_id: selection.right!.id,
+      lead_time_s: leadTime(),
+      suggestion,
     });
+    pending = posting.catch(() => null);
+    await guarded(async () => {
+      const upcoming = next ? await next : null;
+      show(upcoming ?? (await pending.then(() => fetchTask([]))));
+      prefetch(pending);
+    });
+    try {
+      const label = await posting;
+      if (label.execution_url) void watchResult(label.id, label.execution_url);
+    } catch (e) {
+      say(`Image ${imageId} was not saved: ${e instanceof ApiError ? e.message : String(e)}`, true);
+    }
   }
 
   async function skip(reason: string): Promise<void> {
@@ -333,6 +348,7 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
     }
     if (repeat) return;
     await guarded(async () => {
+      await pending; // undo the label just submitted, not the one before it
       const res = await postJson<Undone>("/api/annotation/undo");
       if (res.progress) showCounts(res.progress);
       const u = res.undone;
