@@ -94,6 +94,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                    policies, seedlists, admin, viewer, stats):
         api.include_router(module.router)
     app.include_router(api)
+    app.add_api_route("/favicon.ico", system.favicon, include_in_schema=False)  # and /api/…
     app.include_router(viewer.proxy)
     # After every API route: JSON 404 for unknown /api paths, 405 with the path's Allow.
     app.mount("/api", ApiFallback(lambda: app.routes), name="api-fallback")

@@ -40,6 +40,8 @@ from sim.replay import Frame, interpolate, load_frames
 from sim.scene import CAMERA_FOVY_DEG, CAMERA_HEIGHT_M, build_mjcf
 
 log = logging.getLogger("flatcell.viewer")
+IDLE = "**Idle**: waiting for a job"
+PANEL_PX = 210  # the docked control panel's width
 AIR_MOVE_S = 0.3  # how long a replay takes over a move that took no simulated time
 CLOTH_RGB = (236, 236, 230)
 MAP_FLOOR = 0.5  # of the min-max normalised PN map: below it, transparent
@@ -116,6 +118,13 @@ class CellViewer:
         self._player: _Player | None = None
         self._pn: viser.ImageHandle | None = None
         self._replay_label = ""
+        # What live shows, kept while a replay plays over it and put back after: the status
+        # line and the last decision (candidates, points, PN map).
+        self._live_status = IDLE
+        self._live_decision: tuple[Calibration, Action, tuple[np.ndarray, np.ndarray] | None,
+                                   np.ndarray | None] | None = None
+        self._candidates: viser.PointCloudHandle | None = None
+        self._pull: viser.ArrowsHandle | None = None
         self.paused = False
         self.frames_drawn = 0
         model = mujoco.MjModel.from_xml_string(build_mjcf(get_fabric(fabric)))
@@ -188,7 +197,11 @@ class CellViewer:
     def _build_gui(self) -> None:
         gui = self.server.gui
         gui.configure_theme(control_width="small", show_share_button=False)
-        self.gui_status = gui.add_markdown("**Idle**: waiting for a job")
+        # Docked to the right edge, beside the scene: floating, it covered the cell in the
+        # dashboard's small frame. A docked panel can be collapsed to a strip.
+        gui.main_panel.dock_right()
+        gui.main_panel.set_width(PANEL_PX)
+        self.gui_status = gui.add_markdown(IDLE)
         self.gui_phase = gui.add_markdown("")
         gui.add_markdown(f"Internal force (target {TARGET_FORCE_N} N)")
         self.gui_force = gui.add_progress_bar(0.0, color="orange")
@@ -227,17 +240,22 @@ class CellViewer:
     def show_status(self, *, job_id: int | None, kind: str = "", trial: int | None = None,
                     step: int | None = None, coverage: float | None = None,
                     reward: float | None = None, policy: str = "") -> None:
+        """The live status line; `trial` is the trial's id (as the dashboard and replays name
+        it). During a replay it is kept and shown again when live resumes."""
         if job_id is None:
-            self.gui_status.content = "**Idle**: waiting for a job"
-            return
-        lines = [f"**Job {job_id}** {kind}" + (f" · {policy}" if policy else "")]
-        if trial is not None:
-            lines.append(f"Trial {trial}" + (f" · step {step}" if step is not None else ""))
-        if coverage is not None:
-            lines.append(f"Coverage {100 * coverage:.1f}%")
-        if reward is not None:
-            lines.append(f"Reward {reward:+.3f}")
-        self.gui_status.content = "  \n".join(lines)
+            content = IDLE
+        else:
+            lines = [f"**Job {job_id}** {kind}" + (f" · {policy}" if policy else "")]
+            if trial is not None:
+                lines.append(f"Trial {trial}" + (f" · step {step}" if step is not None else ""))
+            if coverage is not None:
+                lines.append(f"Coverage {100 * coverage:.1f}%")
+            if reward is not None:
+                lines.append(f"Reward {reward:+.3f}")
+            content = "  \n".join(lines)
+        self._live_status = content
+        if not self.replaying:
+            self.gui_status.content = content
 
     def show_observation(self, image: np.ndarray) -> None:
         """The camera's last picture, on its frustum."""
@@ -247,7 +265,18 @@ class CellViewer:
     def show_decision(self, calibration: Calibration, *, action: Action,
                       candidates_px: tuple[np.ndarray, np.ndarray] | None = None,
                       pn_map: np.ndarray | None = None) -> None:
-        """The policy's choice: candidates (left, right), chosen points, pulls, its PN map."""
+        """The policy's choice: candidates (left, right), chosen points, pulls, its PN map.
+        During a replay it is kept and drawn when live resumes."""
+        self._live_decision = (calibration, action, candidates_px, pn_map)
+        if self.replaying:
+            return
+        self._draw_decision(calibration, action, candidates_px, pn_map)
+
+    def _draw_decision(self, calibration: Calibration, action: Action,
+                       candidates_px: tuple[np.ndarray, np.ndarray] | None,
+                       pn_map: np.ndarray | None) -> None:
+        if self._candidates is not None:
+            self._candidates.visible = candidates_px is not None
         if candidates_px is not None:
             pts, colors = [], []
             for side_px, rgb in zip(candidates_px, (LEFT_CANDIDATE_RGB, RIGHT_CANDIDATE_RGB),
@@ -258,9 +287,9 @@ class CellViewer:
             if pts:
                 xyz = np.concatenate(pts).astype(np.float32)
                 xyz[:, 2] = OVERLAY_Z
-                self.server.scene.add_point_cloud("/overlay/candidates", xyz,
-                                                  np.concatenate(colors), point_size=0.008,
-                                                  point_shape="circle")
+                self._candidates = self.server.scene.add_point_cloud(
+                    "/overlay/candidates", xyz, np.concatenate(colors), point_size=0.008,
+                    point_shape="circle")
         self.show_points(action.table_points(calibration))
         if pn_map is not None:
             self._show_map(calibration, pn_map)
@@ -272,6 +301,8 @@ class CellViewer:
         if points is None:
             for h in self.chosen.values():
                 h.visible = False
+            if self._pull is not None:
+                self._pull.visible = False
             return
         p = np.asarray(points, np.float32).reshape(2, 3).copy()
         p[:, 2] = 0.012
@@ -285,9 +316,10 @@ class CellViewer:
         ends = p.copy()
         ends[0, :2] -= arrow * u
         ends[1, :2] += arrow * u
-        self.server.scene.add_arrows("/overlay/pull", np.stack([starts, ends], axis=1),
-                                     np.array([LEFT_RGB, RIGHT_RGB], np.uint8),
-                                     shaft_radius=0.003, head_radius=0.008, head_length=0.015)
+        self._pull = self.server.scene.add_arrows(
+            "/overlay/pull", np.stack([starts, ends], axis=1),
+            np.array([LEFT_RGB, RIGHT_RGB], np.uint8), shaft_radius=0.003, head_radius=0.008,
+            head_length=0.015)
 
     def _show_map(self, calibration: Calibration, pn_map: np.ndarray) -> None:
         """The PN probability map as a translucent texture lying on the table where the
@@ -320,9 +352,19 @@ class CellViewer:
 
     # ---- replay ------------------------------------------------------------------------
     def play(self, clips: list[ReplayClip]) -> None:
-        """Play stored steps in place of the live view; live resumes when they end."""
+        """Play stored steps in place of the live view; live resumes when they end. The live
+        decision's candidates and PN map are hidden meanwhile, the status says what plays."""
         with self._lock:
             self._player = _Player(clips)
+        self._replay_label = ""
+        if self._candidates is not None:
+            self._candidates.visible = False
+        if self._pn is not None:
+            self._pn.visible = False
+        self.show_points(None)
+        first = clips[0].label if clips else ""
+        self.gui_status.content = f"**Replaying** {first}" + (
+            f" (+{len(clips) - 1} more)" if len(clips) > 1 else "")
         self.gui_live.visible = True
         self.gui_replay.visible = True
         self.set_paused(False)
@@ -332,11 +374,20 @@ class CellViewer:
         self.play([ReplayClip(load_frames(path), label, points) for path, label, points in clips])
 
     def stop_replay(self) -> None:
+        """Back to live: its status and its last decision come back."""
         with self._lock:
-            self._player = None
+            was, self._player = self._player, None
         self.gui_live.visible = False
         self.gui_replay.visible = False
         self.gui_replay.content = ""
+        if was is None:
+            return
+        self._replay_label = ""
+        self.gui_status.content = self._live_status
+        if self._live_decision is not None:
+            self._draw_decision(*self._live_decision)
+        else:
+            self.show_points(None)
 
     @property
     def replaying(self) -> bool:

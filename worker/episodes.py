@@ -119,8 +119,10 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
                           seed=spec.seed, initial_coverage=see(obs).coverage, status="running")
             s.add(trial)
 
+    trial_id = trial.id  # the number the dashboard, the API and replays give the trial
+
     def show(step: int, coverage: float, reward: float | None = None) -> None:
-        ctx.view("show_status", job_id=job_id, kind=ctx.job_kind, trial=spec.index, step=step,
+        ctx.view("show_status", job_id=job_id, kind=ctx.job_kind, trial=trial_id, step=step,
                  coverage=coverage, reward=reward, policy=policy.name)
 
     def decided(k: int, obs: Observation, seen: Perception, action: Action) -> None:

@@ -2,6 +2,8 @@
 
 The API validates a request and bumps `workers.replay_seq`; this thread polls the worker's row
 and hands the stored steps' records to the viewer, which plays them in place of the live view.
+When the replay ends (or Back to live), it clears the row's replay_trial_id/_step_index, so the
+dashboard, which reads them from GET /api/workers, says so; a newer request is left alone.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ import logging
 import threading
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import select, update
 
 from flatcell.cell import Viewer
 from flatcell.config import Settings
@@ -48,10 +50,21 @@ class ReplayWatcher:
         self._stop.set()
         self._thread.join(timeout=2)
 
+    def _finished(self, seq: int) -> None:
+        """The replay of request `seq` is over: the row says no replay, unless asked again."""
+        with self.db.session(write=True) as s:
+            s.execute(update(WorkerRow).where(WorkerRow.id == self.worker_id,
+                                              WorkerRow.replay_seq == seq)
+                      .values(replay_trial_id=None, replay_step_index=None))
+
     def _run(self) -> None:
         seen = 0  # a worker's row starts at 0: anything higher was asked of this process
+        playing: int | None = None  # the request whose replay plays
         while not self._stop.wait(self.poll_s):
             try:
+                if playing is not None and not self.viewer.replaying:
+                    self._finished(playing)
+                    playing = None
                 with self.db.session() as s:
                     row = s.get(WorkerRow, self.worker_id)
                     if row is None or row.replay_seq == seen:
@@ -63,6 +76,9 @@ class ReplayWatcher:
                 clips = replay_clips(self.db, self.settings, trial_id, step_index)
                 if clips:
                     self.viewer.play_files(clips)
+                    playing = seen
                     log.info("replaying trial %s (%d steps)", trial_id, len(clips))
+                else:
+                    self._finished(seen)
             except Exception:  # a missing file or a busy database: the next request may work
                 log.exception("replay request failed")

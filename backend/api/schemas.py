@@ -401,6 +401,9 @@ class WorkerPublic(ORM):
     viewer_url: str | None = Field(description="where the worker's viewer listens (for the API)")
     viewer_path: str | None = Field(None, description="the viewer through the API's proxy")
     alive: bool = False
+    replay_trial_id: int | None = Field(None, description="the trial its viewer replays now "
+                                        "(asked by POST /api/workers/{id}/replay); null: live")
+    replay_step_index: int | None = Field(None, description="the step replayed; null: all")
 
 
 class ReplayRequest(BaseModel):

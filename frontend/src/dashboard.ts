@@ -94,6 +94,7 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
   const store = new JobStore();
   const rows = new Map<number, HTMLTableRowElement>();
   let selection: Selection | null = null;
+  let withTrials: number | null = null; // the newest job with trials (what a fresh page opens on)
 
   function renderJobs(): void {
     const jobs = store.list(MAX_ROWS);
@@ -131,15 +132,19 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
   }
 
   function reselect(): void {
-    const next = pickJob(store.list(MAX_ROWS), selection);
+    const next = pickJob(store.list(MAX_ROWS), selection, withTrials);
     if (next?.id !== selection?.id) select(next);
   }
 
   async function snapshot(): Promise<void> {
     const token = store.beginSnapshot();
     try {
-      const res = await getJson<ListOf<JobPublic>>("/api/jobs?limit=50");
-      store.applySnapshot(res.data, token);
+      const [res, trialed] = await Promise.all([
+        getJson<ListOf<JobPublic>>("/api/jobs?limit=50"),
+        getJson<ListOf<JobPublic>>("/api/jobs?has_trials=true&limit=1"),
+      ]);
+      store.applySnapshot([...res.data, ...trialed.data], token);
+      withTrials = trialed.data[0]?.id ?? null;
       renderJobs();
       const sel = selection && store.get(selection.id);
       if (sel) trialView.setJob(sel);
@@ -192,7 +197,7 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
     const tr = (ev.target as HTMLElement).closest<HTMLElement>("tr[data-job-id]");
     if (tr) select({ id: Number(tr.dataset.jobId), manual: true });
   });
-  autoButton.addEventListener("click", () => select(pickJob(store.list(MAX_ROWS), null)));
+  autoButton.addEventListener("click", () => select(pickJob(store.list(MAX_ROWS), null, withTrials)));
   q("#logout").addEventListener("click", logout);
 
   const closeEvents = openStream("/api/events", {

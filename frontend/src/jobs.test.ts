@@ -92,3 +92,13 @@ describe("job rows", () => {
     expect(tr.querySelector("td.progress")!.textContent).toBe("0/0");
   });
 });
+
+describe("pickJob on a fresh page", () => {
+  it("opens on the newest job with trials rather than a newer one without", () => {
+    const jobs = [job(7, { kind: "generate", status: "succeeded" }), job(5, { status: "succeeded" }), job(3, { status: "succeeded" })];
+    expect(pickJob(jobs, null, 5)).toEqual({ id: 5, manual: false });
+    expect(pickJob(jobs, null, null)).toEqual({ id: 7, manual: false }); // none has trials
+    expect(pickJob([...jobs, job(8, { status: "running", kind: "generate" })], null, 5)).toEqual({ id: 8, manual: false }); // live wins
+    expect(pickJob(jobs, { id: 3, manual: false }, 5)).toEqual({ id: 3, manual: false }); // the one shown stays
+  });
+});

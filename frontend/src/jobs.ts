@@ -56,14 +56,17 @@ export interface Selection {
 
 /**
  * Which job the dashboard shows. A clicked row stays. Otherwise the newest running job,
- * else the job already shown, else the newest job.
+ * else the job already shown, else `withTrials` (the newest job that has trials, from
+ * GET /api/jobs?has_trials=true: a page opened after a generate or train job shows trials,
+ * not "no trials"), else the newest job.
  */
-export function pickJob(jobs: JobPublic[], current: Selection | null): Selection | null {
+export function pickJob(jobs: JobPublic[], current: Selection | null, withTrials: number | null = null): Selection | null {
   if (current?.manual) return current;
   const newest = [...jobs].sort((a, b) => b.id - a.id);
   const running = newest.find((j) => j.status === "running");
   if (running) return { id: running.id, manual: false };
   if (current && jobs.some((j) => j.id === current.id)) return current;
+  if (withTrials !== null && jobs.some((j) => j.id === withTrials)) return { id: withTrials, manual: false };
   return newest.length ? { id: newest[0].id, manual: false } : null;
 }
 

@@ -74,12 +74,13 @@ export function mountReview(root: HTMLElement, me: Me, cfg: UiConfig, logout: ()
     return [...grid.querySelectorAll<HTMLElement>(".review-card")];
   }
 
-  function setCurrent(i: number): void {
+  /** Make card i the current one; `focus` false leaves the keyboard where it is (the note). */
+  function setCurrent(i: number, focus = true): void {
     const all = cards();
     current = i;
     all.forEach((c, k) => c.classList.toggle("current", k === i));
     const el = all[i];
-    if (el) {
+    if (el && focus) {
       el.focus({ preventScroll: true });
       el.scrollIntoView?.({ block: "nearest" });
     }
@@ -146,10 +147,11 @@ export function mountReview(root: HTMLElement, me: Me, cfg: UiConfig, logout: ()
       card.dataset.review = out.review;
       card.querySelector(".verdict")!.textContent = out.review;
       card.querySelector(".review-note")!.textContent = out.review_note ?? "";
-      note.value = "";
+      // The note went with this verdict; what was typed since (for the next one) stays.
+      if (note.value.trim() === text) note.value = "";
       status.classList.remove("error");
       showStatus();
-      if (current === i) setCurrent(afterVerdict(i, items.length));
+      if (current === i) setCurrent(afterVerdict(i, items.length), document.activeElement !== note);
     } catch (e) {
       card.dataset.review = a.review;
       status.textContent = `Label ${a.id}: ${errorMessage(e)}`;

@@ -65,7 +65,7 @@ export function liveTotals(t: TrialPublic, steps: StepPublic[]): { operations: n
 function trialRow(t: TrialPublic, shown: boolean, steps: StepPublic[]): string {
   const live = liveTotals(t, steps);
   return `<tr data-trial-id="${esc(t.id)}" data-status="${esc(t.status)}"${shown ? ' class="selected"' : ""}>
-    <td>${esc(t.index)}</td><td>${esc(t.policy)}</td><td>${esc(t.fabric)}</td><td>${esc(t.tier)}</td>
+    <td class="trial-id" title="trial ${esc(t.index + 1)} of this job">${esc(t.id)}</td><td>${esc(t.policy)}</td><td>${esc(t.fabric)}</td><td>${esc(t.tier)}</td>
     <td>${esc(t.seed)}</td><td class="status">${esc(t.status)}</td><td class="operations">${esc(live.operations)}</td>
     <td class="coverage">${pct(t.initial_coverage)} → ${pct(live.coverage)}</td>
     <td class="success" data-success="${esc(t.success)}">${successText(t)}</td></tr>`;
@@ -131,7 +131,7 @@ export class TrialView {
       <p id="trial-progress" class="muted"></p>
       <div class="table-wrap trials-wrap">
         <table id="trials">
-          <thead><tr><th>#</th><th>Policy</th><th>Fabric</th><th>Tier</th><th>Seed</th><th>Status</th><th>Ops</th><th>Coverage</th><th>Success</th></tr></thead>
+          <thead><tr><th title="the trial's number, as replays and the 3D viewer name it">Trial</th><th>Policy</th><th>Fabric</th><th>Tier</th><th>Seed</th><th>Status</th><th>Ops</th><th>Coverage</th><th>Success</th></tr></thead>
           <tbody></tbody>
         </table>
       </div>
@@ -377,7 +377,7 @@ export class TrialView {
     if (!this.fetched.has(id)) void this.fetchTrial(id);
     const steps = this.cache.steps(id);
     detail.querySelector(".trial-title")!.textContent = trial
-      ? `Trial ${trial.index} (id ${trial.id}) · ${trial.policy} · fabric ${trial.fabric} · ${trial.tier} · seed ${trial.seed}`
+      ? `Trial ${trial.id} · ${trial.policy} · fabric ${trial.fabric} · ${trial.tier} · seed ${trial.seed}`
       : `Trial id ${id}`;
     const live = trial ? liveTotals(trial, steps) : null;
     detail.querySelector(".trial-outcome")!.textContent = trial && live

@@ -250,6 +250,9 @@ export interface WorkerPublic {
   viewer_url: string | null;
   viewer_path: string | null;
   alive: boolean;
+  /** what the worker's viewer replays now; null: live */
+  replay_trial_id?: number | null;
+  replay_step_index?: number | null;
 }
 
 export interface ReplayResponse {

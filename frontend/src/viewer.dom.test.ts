@@ -49,11 +49,13 @@ describe("Viewer panel", () => {
     expect(section.querySelector("#viewer-status")!.textContent).toBe(NO_VIEWER);
   });
 
-  it("asks the shown worker to replay and says so, or shows the server's refusal", async () => {
+  it("asks the shown worker to replay and says so until its row says the replay ended, or shows the server's refusal", async () => {
     const bodies: unknown[] = [];
     let refuse = false;
+    let replaying: { replay_trial_id: number; replay_step_index: number | null } | null = null;
     vi.stubGlobal("fetch", async (url: string, init?: RequestInit) => {
-      if (url === "/api/workers") return json({ data: [w("a", 3)], count: 1 });
+      if (url === "/api/workers") return json({ data: [{ ...w("a", 3), ...(replaying ?? {}) }], count: 1 });
+      if (!refuse) replaying = { replay_trial_id: 5, replay_step_index: 2 }; // what the API writes
       bodies.push([url, JSON.parse(String(init?.body))]);
       return refuse ? json({ detail: "worker a is busy" }, 409) : json({ worker_id: "a", trial_id: 5, step_index: 2, frames: 30 }, 202);
     });
@@ -64,12 +66,44 @@ describe("Viewer panel", () => {
     expect(bodies).toEqual([["/api/workers/a/replay", { trial_id: 5, step_index: 2 }]]);
     const status = section.querySelector("#viewer-status")!;
     expect(status.textContent).toBe("Replaying trial 5 step 2");
-    await v.poll(); // the 5-second poll does not wipe the message
+    await v.poll(); // the worker's row: still replaying
     expect(status.textContent).toBe("Replaying trial 5 step 2");
+    expect(section.dataset.replaying).toBe("1");
+    replaying = null; // the replay ended, or Back to live: the worker cleared its row
+    await v.poll();
+    expect(status.textContent).toBe("Worker a (running job 3)");
+    expect(section.dataset.replaying).toBe("");
     refuse = true;
     await v.replay(5, null);
     expect(bodies[1]).toEqual(["/api/workers/a/replay", { trial_id: 5, step_index: null }]);
     expect(status.textContent).toBe("worker a is busy");
     expect(status.classList.contains("error")).toBe(true);
+    v.stop();
+  });
+
+  it("asks for the viewer only once the session cookie is set, even when a job is chosen first", async () => {
+    const calls: string[] = [];
+    let setCookie: (() => void) | null = null;
+    vi.stubGlobal("fetch", async (url: string, init?: RequestInit) => {
+      calls.push(`${init?.method ?? "GET"} ${url}`);
+      if (url === "/api/viewer/session") {
+        await new Promise<void>((r) => (setCookie = r)); // a slow answer
+        calls.push("cookie set");
+        return new Response(null, { status: 204 });
+      }
+      return json({ data: [w("a", 3)], count: 1 });
+    });
+    const section = document.createElement("section");
+    const v = new Viewer(section);
+    const started = v.start();
+    v.setJob(3); // the dashboard selects a job while the session is on its way
+    await new Promise((r) => setTimeout(r, 20));
+    expect(section.querySelector("iframe")).toBeNull();
+    setCookie!();
+    await started;
+    await v.poll();
+    v.stop();
+    expect(section.querySelector("iframe#viewer")!.getAttribute("src")).toBe("/viewer/a/");
+    expect(calls.indexOf("cookie set")).toBeLessThan(calls.lastIndexOf("GET /api/workers"));
   });
 });

@@ -5,6 +5,7 @@ import type { ListOf, ReplayResponse, WorkerPublic } from "./types";
 
 export const NO_VIEWER = "No worker with a 3D viewer is running";
 const POLL_MS = 5000;
+const REPLAY_POLL_MS = 1000; // while a replay plays: its end shows within a second
 
 function usable(w: WorkerPublic): boolean {
   return w.alive && !!w.viewer_path;
@@ -37,6 +38,14 @@ export function replayLabel(trialId: number, stepIndex: number | null): string {
   return stepIndex === null ? `Replaying trial ${trialId}` : `Replaying trial ${trialId} step ${stepIndex}`;
 }
 
+/** The status line for a worker: what its viewer replays now (its row says), else its job. */
+export function viewerLine(w: WorkerPublic | null): string {
+  if (w && w.replay_trial_id !== null && w.replay_trial_id !== undefined) {
+    return replayLabel(w.replay_trial_id, w.replay_step_index ?? null);
+  }
+  return workerLabel(w);
+}
+
 export class Viewer {
   private worker: WorkerPublic | null = null;
   private jobId: number | null = null;
@@ -44,10 +53,14 @@ export class Viewer {
   private frame: HTMLIFrameElement | null = null;
   private readonly status: HTMLElement;
   private readonly holder: HTMLElement;
-  /** a replay message or an error stays until the worker shown changes */
+  /** an error stays until the worker shown changes */
   private note: { text: string; error: boolean } | null = null;
   private inflight: Promise<void> | null = null;
   private again = false;
+  /** the viewer cookie: no iframe asks for the viewer before it is set (else a 401, blank) */
+  private session: Promise<void> | null = null;
+  private fast = 0;
+  private stopped = false;
 
   constructor(private readonly section: HTMLElement) {
     section.innerHTML = `
@@ -60,13 +73,18 @@ export class Viewer {
 
   async start(): Promise<void> {
     // The session cookie lets the iframe (which cannot send the key header) reach /viewer/.
-    await send("POST", "/api/viewer/session").catch((e) => this.say(`Viewer session: ${errorMessage(e)}`, true));
+    this.session = send("POST", "/api/viewer/session").catch((e) => {
+      this.note = { text: `Viewer session: ${errorMessage(e)}`, error: true };
+      this.say(this.note.text, true);
+    });
     await this.poll();
     this.timer = window.setInterval(() => void this.poll(), POLL_MS);
   }
 
   stop(): void {
+    this.stopped = true;
     window.clearInterval(this.timer);
+    window.clearTimeout(this.fast);
   }
 
   setJob(jobId: number | null): void {
@@ -86,6 +104,7 @@ export class Viewer {
         this.again = false;
         try {
           const res = await getJson<ListOf<WorkerPublic>>("/api/workers");
+          if (this.session) await this.session; // the iframe may ask for the viewer only now
           this.show(chooseWorker(res.data, this.jobId, this.worker?.id ?? null));
         } catch (e) {
           this.say(`Workers: ${errorMessage(e)}`, true);
@@ -114,8 +133,12 @@ export class Viewer {
       this.holder.append(this.frame);
     }
     this.section.dataset.workerId = w?.id ?? "";
+    const replaying = !!w && w.replay_trial_id !== null && w.replay_trial_id !== undefined;
+    this.section.dataset.replaying = replaying ? "1" : "";
     if (this.note) this.say(this.note.text, this.note.error);
-    else this.say(workerLabel(w));
+    else this.say(viewerLine(w));
+    window.clearTimeout(this.fast);
+    if (replaying && !this.stopped) this.fast = window.setTimeout(() => void this.poll(), REPLAY_POLL_MS);
   }
 
   private say(text: string, error = false): void {
@@ -137,11 +160,14 @@ export class Viewer {
         trial_id: trialId,
         step_index: stepIndex,
       });
-      this.note = { text: replayLabel(res.trial_id ?? trialId, res.step_index ?? stepIndex), error: false };
+      // The worker's row says so from now until the replay ends (or Back to live).
+      this.note = null;
+      this.say(replayLabel(res.trial_id ?? trialId, res.step_index ?? stepIndex));
       this.section.scrollIntoView?.({ behavior: "smooth", block: "nearest" });
+      void this.poll();
     } catch (e) {
       this.note = { text: e instanceof ApiError ? e.message : errorMessage(e), error: true };
+      this.say(this.note.text, this.note.error);
     }
-    this.say(this.note.text, this.note.error);
   }
 }

@@ -97,26 +97,59 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             ops = next(t["operations"] for t in trials if t["id"] == shown)
             expect(page.locator("section#trial div.step")).to_have_count(ops)
 
-            # The embedded viser view draws the cell with the cloth in the middle.
+            # The embedded viser view draws the cell with the cloth in the middle (of the scene's
+            # canvas: viser's panel is docked beside it).
             page.wait_for_timeout(1500)
-            png = frame.screenshot()
+            scene = page.frame_locator("iframe#viewer").locator("canvas").first
+            png = scene.screenshot()
             (tmp_path / "viewer.png").write_bytes(png)
             dark, bright = table_and_cloth(png)
             assert dark > 0.2 and bright > 0.03, \
                 f"no cloth on the table ({dark:.2f} dark, {bright:.2f} bright): " \
                 f"{tmp_path}/viewer.png"
 
+            # One number for a trial: the table, the trial's title and replays all give its id.
+            expect(page.locator("section#trial tr.selected td.trial-id")).to_have_text(str(shown))
+            expect(page.locator("section#trial .trial-title")).to_have_text(
+                re.compile(rf"^Trial {shown} · random"))
             # Replay the shown step in 3-D: the worker's viewer says so, then finishes it.
+            viser = page.frame_locator("iframe#viewer")
             button = page.locator("section#trial button.replay").first
             step_index = button.get_attribute("data-step-index")
             button.click()
-            expect(page.locator("#viewer-status")).to_have_text(
-                f"Replaying trial {shown} step {step_index}")
-            banner = page.frame_locator("iframe#viewer").get_by_text(
-                re.compile(rf"trial {shown} step {step_index}"))
-            expect(banner).to_be_visible(timeout=20_000)
+            status = page.locator("#viewer-status")
+            expect(status).to_have_text(f"Replaying trial {shown} step {step_index}")
+            banner = viser.get_by_text(
+                re.compile(rf"^Replay trial {shown} step {step_index} · [\d.]+ / [\d.]+ s$"))
+            # While it plays, viser's panel says what plays, not "Idle" (read in one go: a
+            # step's replay lasts seconds).
+            vf = next(f for f in page.frames if "/viewer/" in f.url)
+            vf.wait_for_function("t => document.body.innerText.includes(t)", polling="raf",
+                                 arg=f"Replay trial {shown} step {step_index} ·", timeout=20_000)
+            text = vf.evaluate("() => document.body.innerText")
+            assert f"Replaying trial {shown} step {step_index}" in text, text
+            assert "waiting for a job" not in text, text
             expect(banner).to_be_hidden(timeout=30_000)
             assert f"replaying trial {shown}" in log.read_text()
+            # The dashboard's line leaves "Replaying…" once the replay ended (the worker is idle:
+            # its job did not change).
+            live_line = re.compile(r"^Worker \S+ \((idle|running job \d+)\)$")
+            expect(status).to_have_text(live_line, timeout=5_000)
+            expect(viser.get_by_text("waiting for a job")).to_be_visible()
+            # And at once after "Back to live" in the viewer.
+            page.locator("#replay-trial").click()
+            expect(status).to_have_text(f"Replaying trial {shown}")
+            # (Clicked from the page: the panel redraws at every replayed frame, so the button is
+            # never "stable" for Playwright's click.)
+            vf.wait_for_function("""() => {
+                const b = [...document.querySelectorAll("button")]
+                    .find((e) => e.innerText.includes("Back to live") && e.offsetParent);
+                if (b) b.click();
+                return !!b;
+            }""", polling="raf", timeout=20_000)
+            expect(status).to_have_text(live_line, timeout=5_000)
+            expect(viser.get_by_role("button", name="Back to live")).to_be_hidden()
+            assert "Replaying" not in vf.evaluate("() => document.body.innerText")
 
             # An evaluation lands in Table 2 and Figure 14 when it ends; the filters narrow them.
             r = sup.post("/api/jobs", json={"kind": "evaluate", "params": {
@@ -137,6 +170,20 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             expect(table2).to_have_count(1)
             expect(table2.locator("td.policy")).to_have_text("wrinkle")
             assert page.evaluate("window.__sameDocument") is True, "the page reloaded"
+
+            # At 1000×700 nothing is clipped: every table fits its panel, and the scene is not
+            # under viser's panel (docked beside it).
+            page.set_viewport_size({"width": 1000, "height": 700})
+            page.wait_for_timeout(500)
+            for wrap in page.locator("main.dashboard .table-wrap").all():
+                fits = wrap.evaluate("e => [e.scrollWidth, e.clientWidth, e.closest('section').id]")
+                assert fits[0] <= fits[1] + 1, f"the table of #{fits[2]} is clipped: {fits}"
+            panel = page.locator("section#viewer3d").bounding_box()
+            assert panel is not None and panel["x"] + panel["width"] <= 1000
+            canvas = scene.bounding_box()
+            controls = viser.get_by_text("Internal force (target").bounding_box()
+            assert canvas and controls and controls["x"] >= canvas["x"] + canvas["width"] - 1, \
+                (canvas, controls)
             # The dashboard and the embedded viewer work under their Content-Security-Policies.
             assert blocked == [], blocked
     finally:

@@ -3,6 +3,7 @@ paced, bound to loopback; the replay records it plays."""
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import time
 from collections.abc import Iterator
@@ -183,3 +184,42 @@ def test_the_viewer_listens_on_loopback_only(viewer: CellViewer) -> None:
     for ip in (ip for ip in others if not ip.startswith("127.")):  # its own addresses refuse
         with pytest.raises(OSError):
             socket.create_connection((ip, viewer.port), timeout=2).close()
+
+
+def test_a_replay_hides_the_live_decision_and_live_comes_back_after(viewer: CellViewer,
+                                                                     cell: SimCell) -> None:
+    """During a replay the panel says what plays (not "Idle") and the live decision's
+    candidates and PN map are not drawn over the replayed cloth; Back to live restores the
+    live status and the latest decision, one made meanwhile included."""
+    obs = cell.reset(5000, "I", "buckles")
+    cal, c = obs.calibration, perceive(obs.image, full_area_px=cell.full_area_px).candidates
+    viewer.show_status(job_id=3, kind="flatten", trial=41, step=0, coverage=0.5)
+    viewer.show_decision(cal, action=Action.from_array([100.0, 128, 156, 128]),
+                         candidates_px=(c.left, c.right), pn_map=np.eye(64))
+    assert viewer._candidates is not None and viewer._candidates.visible
+    assert viewer._pn is not None and viewer._pn.visible
+    f0 = Frame.from_cell(cell)
+    frames = [f0, dataclasses.replace(f0, t=f0.t + 30.0)]
+    viewer.play([ReplayClip(frames, "trial 12 step 1")])
+    viewer.set_paused(True)  # hold the replay on screen while we look
+    try:
+        assert viewer.replaying
+        assert viewer.gui_status.content == "**Replaying** trial 12 step 1"
+        assert not viewer._candidates.visible and not viewer._pn.visible
+        # The worker goes on meanwhile: its status and decision are kept, not drawn.
+        viewer.show_status(job_id=3, kind="flatten", trial=41, step=1, coverage=0.6)
+        viewer.show_decision(cal, action=Action.from_array([90.0, 120, 160, 120]),
+                             candidates_px=(c.left, c.right))
+        assert viewer.gui_status.content.startswith("**Replaying**")
+        assert not viewer._candidates.visible
+        viewer.stop_replay()  # Back to live
+        assert not viewer.replaying
+        assert viewer.gui_status.content.startswith("**Job 3** flatten")
+        assert "Trial 41 · step 1" in viewer.gui_status.content
+        assert viewer._candidates.visible and not viewer._pn.visible  # the latest: no map
+        left = cal.pixel_to_table(np.array([[90.0, 120.0]]))[0]
+        assert np.allclose(viewer.chosen["left"].position[:2], left[:2], atol=1e-6)
+        viewer.show_status(job_id=None)
+        assert viewer.gui_status.content == "**Idle**: waiting for a job"
+    finally:
+        viewer.set_paused(False)

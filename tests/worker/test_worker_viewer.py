@@ -55,6 +55,13 @@ def test_a_flatten_job_is_recorded_and_replayed_by_the_workers_viewer(
                 replay_trial_id=trial.id, replay_step_index=None, replay_seq=1))
         wait_for(lambda: f"replaying trial {trial.id} ({len(steps)} steps)" in log.read_text(),
                  10, "the replay to start")
+
+        def replaying() -> int | None:
+            with db.session() as s:
+                return s.get(WorkerRow, row.id).replay_trial_id  # type: ignore[union-attr]
+        assert replaying() == trial.id  # what GET /api/workers shows the dashboard
+        # When it has played, the worker says so: the row no longer names a replay.
+        wait_for(lambda: replaying() is None, 60, "the replay to end")
     finally:
         stop(worker)
     with db.session() as s:  # a stopped worker leaves no address behind to proxy to

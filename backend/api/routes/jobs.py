@@ -15,7 +15,7 @@ from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse
 from fastapi.sse import EventSourceResponse, ServerSentEvent
-from sqlalchemy import func, select
+from sqlalchemy import exists, func, select
 
 from backend.api.deps import (
     KEY_RECHECK_S,
@@ -101,11 +101,17 @@ def create_job(
 
 @router.get("/jobs", response_model=ListOf[JobPublic])
 def list_jobs(session: ReadSession, user: JobClient, status: JobStatus | None = None,
-              kind: TextFilter = None, offset: Offset = 0,
+              kind: TextFilter = None,
+              has_trials: Annotated[bool | None, Query(
+                  description="true: only jobs with at least one trial; false: only without")]
+              = None, offset: Offset = 0,
               limit: Annotated[int, Query(ge=1, le=500)] = 50) -> object:
     conds = [c for c in ((Job.status == status) if status else None,
                          (Job.kind == kind) if kind else None,
                          Job.parent_id.is_(None)) if c is not None]  # shards: under their job
+    if has_trials is not None:  # a sharded job's trials are its own (the shards run them)
+        with_trials = exists().where(Trial.job_id == Job.id)
+        conds.append(with_trials if has_trials else ~with_trials)
     conds += service.visible_to(user)  # a client: its own jobs
     rows = session.scalars(select(Job).where(*conds).order_by(Job.id.desc())
                            .offset(offset).limit(limit))

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from fastapi import APIRouter
+from fastapi.responses import Response
 from sqlalchemy import text
 
 from backend.api.deps import CurrentUser, ReadSession, SettingsDep
@@ -10,6 +13,14 @@ from backend.api.schemas import RGB, AnnotatorPublic, Colours, Health, UiConfig
 from flatcell import __version__, colours
 
 router = APIRouter(tags=["system"])
+FAVICON = Path(__file__).resolve().parents[1] / "static" / "favicon.ico"
+
+
+@router.get("/favicon.ico", include_in_schema=False)
+def favicon() -> Response:
+    """The site's icon (also at /favicon.ico): browsers ask for it on every page."""
+    return Response(FAVICON.read_bytes(), media_type="image/x-icon",
+                    headers={"Cache-Control": "public, max-age=86400"})
 
 
 @router.get("/health", response_model=Health)
