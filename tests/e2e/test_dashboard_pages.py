@@ -15,6 +15,7 @@ import pytest
 from playwright.sync_api import Browser, Page, expect
 
 from backend.main import FRONTEND_DIST
+from flatcell.db.models import Trial
 from tests.backend.test_annotation_api import label, nxt, seed
 from tests.e2e.browser import chromium, watch_csp
 from tests.helpers import fabric_png
@@ -264,4 +265,25 @@ def test_admin_creates_sees_once_and_revokes_a_key(server: str, keys) -> None:  
         expect(page2.locator("#nav-keys")).to_have_count(0)
         page2.goto(server + "/#/keys")
         expect(page2.locator("#forbidden")).to_have_text("The keys page is for admins")
+        assert blocked == [], blocked
+
+
+def test_a_fresh_dashboard_opens_on_the_newest_job_with_trials(server: str, keys, db) -> None:  # type: ignore[no-untyped-def]
+    with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
+            chromium() as browser:
+        flatten = sup.post("/api/jobs", json={"kind": "flatten", "params": {
+            "policy": "random", "trials": 1}}).json()["id"]
+        sup.post(f"/api/jobs/{flatten}/cancel")
+        with db.session(write=True) as s:  # what a worker would have written
+            s.add(Trial(job_id=flatten, index=0, policy="random", policy_version="1",
+                        fabric="I", tier="buckles", seed=0, initial_coverage=0.6, status="done",
+                        operations=0))
+        newer = sup.post("/api/jobs", json={"kind": "generate", "params": {"count": 1}}).json()
+        sup.post(f"/api/jobs/{newer['id']}/cancel")
+        blocked: list[str] = []
+        page = log_in(browser, server, keys.supervisor, blocked)
+        expect(page.locator("section#trial")).to_have_attribute("data-job-id", str(flatten))
+        expect(page.locator("section#trial tr[data-trial-id]")).to_have_count(1)
+        expect(page.locator(f'table#jobs tr[data-job-id="{newer["id"]}"]')).not_to_have_class(
+            re.compile(r"\bselected\b"))
         assert blocked == [], blocked
