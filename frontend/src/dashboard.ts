@@ -118,7 +118,7 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
       if (want !== tr) tbody.insertBefore(tr, want);
       prev = tr;
     }
-    jobsStatus.textContent = jobs.length ? "" : "No jobs yet";
+    if (!jobsStatus.classList.contains("error")) jobsStatus.textContent = jobs.length ? "" : "No jobs yet"; // an error stays until the next success
   }
 
   function select(next: Selection | null): void {
@@ -145,6 +145,7 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
       ]);
       store.applySnapshot([...res.data, ...trialed.data], token);
       withTrials = trialed.data[0]?.id ?? null;
+      jobsStatus.classList.remove("error");
       renderJobs();
       const sel = selection && store.get(selection.id);
       if (sel) trialView.setJob(sel);
@@ -177,8 +178,9 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
   async function cancel(id: number, button: HTMLButtonElement): Promise<void> {
     button.disabled = true;
     try {
-      onJob(await postJson<JobPublic>(`/api/jobs/${id}/cancel`));
+      const job = await postJson<JobPublic>(`/api/jobs/${id}/cancel`);
       jobsStatus.classList.remove("error");
+      onJob(job);
     } catch (e) {
       jobsStatus.textContent = `Cancel job ${id}: ${errorMessage(e)}`;
       jobsStatus.classList.add("error");
