@@ -135,7 +135,8 @@ def test_bootstrap_a_second_time_changes_nothing(settings: Settings) -> None:
     assert sqlite_dump(settings) == db_after  # not a row added, changed or removed
     assert data_files(settings) == files_after
 
-    # What the one bootstrap made: four working keys (a client's for REST scripts), the seeded images, no job, the policies.
+    # What the one bootstrap made: four working keys (a client's for REST scripts), the seeded
+    # images, no job, the policies.
     import hashlib
 
     db = Database(settings)

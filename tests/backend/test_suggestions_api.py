@@ -43,8 +43,9 @@ def test_the_task_carries_the_suggesters_pair_and_the_label_records_the_outcome(
             left, right = s["left_candidate_id"], s["right_candidate_id"]
             if n == 1:  # moved: the right point to its nearest other right candidate
                 r0 = cands[right]
-                right = min((c for c in cands.values() if c["side"] == "right" and c["id"] != right),
-                            key=lambda c: (c["x"] - r0["x"]) ** 2 + (c["y"] - r0["y"]) ** 2)["id"]
+                others = (c for c in cands.values() if c["side"] == "right" and c["id"] != right)
+                right = min(others, key=lambda c: (c["x"] - r0["x"]) ** 2
+                            + (c["y"] - r0["y"]) ** 2)["id"]
             if n == 2:  # replaced: the left point by the farthest left candidate
                 l0 = cands[left]
                 left = max((c for c in cands.values() if c["side"] == "left"),

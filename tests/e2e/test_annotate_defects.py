@@ -11,7 +11,12 @@ from backend.main import FRONTEND_DIST
 from tests.backend.test_annotation_api import seed
 from tests.backend.test_images_api import upload
 from tests.e2e.browser import chromium
-from tests.e2e.test_annotate_page import candidates, click_candidate, shown_image, wait_for_new_image
+from tests.e2e.test_annotate_page import (
+    candidates,
+    click_candidate,
+    shown_image,
+    wait_for_new_image,
+)
 from tests.helpers import fabric_png
 
 pytestmark = pytest.mark.e2e
@@ -26,11 +31,13 @@ def test_undo_counts_backspace_nothing_left_and_a_portrait_window(server: str, k
             page.goto(server)
             page.fill("#key", keys.demonstrator)
             page.press("#key", "Enter")
-            view, counts, status = page.locator("#view"), page.locator("#counts"), page.locator("#status")
+            view, counts = page.locator("#view"), page.locator("#counts")
+            status = page.locator("#status")
             # portrait: the sidebar is on screen, under the image, with the arms hint
             for q in ("#status", "#submit", "#arms"):
                 box = page.locator(q).bounding_box()
-                assert box is not None and box["x"] + box["width"] <= 800 and box["y"] + box["height"] <= 1000, q
+                assert box is not None, q
+                assert box["x"] + box["width"] <= 800 and box["y"] + box["height"] <= 1000, q
             expect(page.locator("#arms")).to_contain_text("Left arm")
 
             image = shown_image(page)

@@ -41,7 +41,7 @@ def label_next(db: Database, who: str, settings: Settings) -> int:
         assert user is not None
         image = service.next_image(s, user, labels_per_image=1, lease_seconds=60)
         assert image is not None and image.lease_token is not None
-        left = [c for c in image.candidates if c.side.value == "left"][0]
+        left = next(c for c in image.candidates if c.side.value == "left")
         right = [c for c in image.candidates if c.side.value == "right"][-1]
         return service.submit_label(s, user, lease_token=image.lease_token,
                                     left_candidate_id=left.id, right_candidate_id=right.id,
