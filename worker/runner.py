@@ -48,6 +48,8 @@ class Worker:
         if unknown:
             raise ValueError(f"unknown job kinds {unknown}; choose from {sorted(RUNNERS)}")
         self.kinds = kinds  # None: every kind (a GPU machine might take only train)
+        if kinds is None and settings.cell != "sim":  # executed labels need the simulated cell
+            self.kinds = tuple(k for k in RUNNERS if k not in INTERNAL_KINDS)
         self.idle_sleep_s = idle_sleep_s
         self._cell: Cell | None = None
         self.viewer: Viewer | None = None
