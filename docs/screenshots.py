@@ -9,7 +9,9 @@ while that job runs. About five minutes on two cores."""
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -17,6 +19,7 @@ import time
 from pathlib import Path
 
 import httpx
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -24,6 +27,32 @@ from tests.e2e.browser import chromium  # noqa: E402
 
 PORT = 8650
 BASE = f"http://127.0.0.1:{PORT}"
+
+
+# viser's toast about software WebGL (headless Chromium has no GPU) hides part of the scene.
+CLOSE_TOAST = """() => {
+  const b = document.querySelector("#webgl-software-rendering button");
+  if (b) b.click();
+  return !!b;
+}"""
+
+
+def close_toast(page) -> None:  # type: ignore[no-untyped-def]
+    for frame in page.frames:
+        if "/viewer/" in frame.url:
+            with contextlib.suppress(PlaywrightTimeout):  # no toast: a GPU, or a viser without
+                frame.wait_for_function(CLOSE_TOAST, timeout=8000)
+
+
+def stop_up(up: subprocess.Popen) -> None:
+    """Stop `flatcell up` and its workers: a worker finishing a trial can outlive up's own
+    10-second wait, so what is left of the group after 60 s is killed."""
+    up.terminate()
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        up.wait(timeout=60)
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(up.pid, signal.SIGKILL)
+    up.wait(timeout=10)
 
 
 def wait_job(api: httpx.Client, job_id: int, timeout: float = 900) -> dict:
@@ -53,7 +82,8 @@ def main() -> None:
     key = subprocess.run([*cli, "keys", "create", "sam", "supervisor"], env=env, check=True,
                          capture_output=True, text=True).stdout.strip()
     up = subprocess.Popen([*cli, "up", "--workers", "2"], env=env, stdout=subprocess.DEVNULL,
-                          stderr=subprocess.DEVNULL)
+                          stderr=subprocess.DEVNULL,
+                          start_new_session=True)  # its workers in its group
     try:
         with httpx.Client(base_url=BASE, headers={"X-API-Key": key}, timeout=30) as api:
             for _ in range(120):
@@ -81,6 +111,7 @@ def main() -> None:
                 page.locator('section#trial div.step canvas.after[data-loaded="1"]').first \
                     .wait_for(timeout=120_000)
                 page.wait_for_timeout(4000)
+                close_toast(page)
                 page.screenshot(path=str(ROOT / "docs" / "dashboard.png"))
                 worker = page.locator("iframe#viewer").get_attribute("src")
                 viewer = browser.new_page(viewport={"width": 1100, "height": 720})
@@ -89,14 +120,14 @@ def main() -> None:
                                 "headers: {'X-API-Key': k}})", key)
                 viewer.goto(BASE + str(worker))
                 viewer.wait_for_timeout(8000)  # the scene loads and fades in
+                close_toast(viewer)
                 # Catch a pull: the force line and its label are drawn only then.
                 viewer.wait_for_function("() => document.body.innerText.includes('Phase: pull')",
                                          polling="raf", timeout=120_000)
                 viewer.screenshot(path=str(ROOT / "docs" / "viewer.png"))
             api.post(f"/api/jobs/{flatten}/cancel")
     finally:
-        up.terminate()
-        up.wait(timeout=20)
+        stop_up(up)
     print("wrote docs/dashboard.png and docs/viewer.png")
 
 

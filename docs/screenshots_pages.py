@@ -22,7 +22,7 @@ import httpx
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from docs.screenshots import submit, wait_job  # noqa: E402
+from docs.screenshots import close_toast, stop_up, submit, wait_job  # noqa: E402
 from tests.e2e.browser import chromium  # noqa: E402
 from tests.helpers import fabric_png  # noqa: E402
 
@@ -43,23 +43,6 @@ def log_in(page, k: str) -> None:  # type: ignore[no-untyped-def]
     page.locator("header .who").wait_for()
 
 
-# viser's toast about software WebGL (headless Chromium has no GPU) hides part of the scene.
-CLOSE_TOAST = """() => {
-  const b = document.querySelector("#webgl-software-rendering button");
-  if (b) b.click();
-  return !!b;
-}"""
-
-
-def close_toast(page) -> None:  # type: ignore[no-untyped-def]
-    for frame in page.frames:
-        if "/viewer/" in frame.url:
-            try:
-                frame.wait_for_function(CLOSE_TOAST, timeout=8000)
-            except Exception:  # no toast: a GPU, or a viser without it
-                pass
-
-
 def main() -> None:
     data = Path(tempfile.mkdtemp(prefix="flatcell-pages-"))
     env = {**os.environ, "FLATCELL_DATA_DIR": str(data), "FLATCELL_API_PORT": str(PORT),
@@ -69,7 +52,8 @@ def main() -> None:
     admin, sup_key = key(cli, env, "ada", "admin"), key(cli, env, "sam", "supervisor")
     demo_keys = [key(cli, env, name, "demonstrator") for name in ("dee", "don")]
     up = subprocess.Popen([*cli, "up", "--workers", "1"], env=env, stdout=subprocess.DEVNULL,
-                          stderr=subprocess.DEVNULL)
+                          stderr=subprocess.DEVNULL,
+                          start_new_session=True)  # its workers in its group
     try:
         with httpx.Client(base_url=BASE, headers={"X-API-Key": sup_key}, timeout=60) as sup:
             for _ in range(120):
@@ -150,8 +134,7 @@ def main() -> None:
                 keys.locator("#key-once").wait_for()
                 keys.screenshot(path=str(OUT / "keys.png"))
     finally:
-        up.terminate()
-        up.wait(timeout=20)
+        stop_up(up)
     print("wrote docs/new-job.png, dashboard-narrow.png, data.png, review.png, keys.png")
 
 

@@ -102,3 +102,13 @@ describe("pickJob on a fresh page", () => {
     expect(pickJob(jobs, { id: 3, manual: false }, 5)).toEqual({ id: 3, manual: false }); // the one shown stays
   });
 });
+
+describe("shards", () => {
+  it("leaves a shard's events out: its job's row stands for it, and a shard is never picked", () => {
+    const s = new JobStore();
+    s.applySnapshot([job(7, { status: "running" })], s.beginSnapshot());
+    expect(s.applyEvent(job(9, { status: "running", parent_id: 7 }))).toBe(false);
+    expect(s.list().map((j) => j.id)).toEqual([7]);
+    expect(pickJob(s.list(), null)).toEqual({ id: 7, manual: false });
+  });
+});

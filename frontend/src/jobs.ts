@@ -27,8 +27,12 @@ export class JobStore {
     }
   }
 
-  /** Upsert one job from a live event; true when the row must be redrawn. */
+  /**
+   * Upsert one job from a live event; true when the row must be redrawn. A shard's event is
+   * left out: it is part of its job, whose own row counts its progress (and holds its trials).
+   */
   applyEvent(job: JobPublic): boolean {
+    if (job.parent_id !== null && job.parent_id !== undefined) return false;
     this.seq++;
     const old = this.byId.get(job.id);
     this.byId.set(job.id, { job, seq: this.seq });

@@ -169,7 +169,7 @@ export function mountReview(root: HTMLElement, me: Me, cfg: UiConfig, logout: ()
       }
       return;
     }
-    if (t.matches("input, select, textarea")) return;
+    if (t instanceof HTMLElement && t.matches("input, select, textarea")) return;
     const tops = cards().map((c) => c.offsetTop);
     const act = reviewAction(ev.key, columns(tops));
     if (!act) return;

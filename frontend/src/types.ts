@@ -68,6 +68,8 @@ export interface JobPublic {
   started_at: string | null;
   finished_at: string | null;
   result: Record<string, unknown> | null;
+  /** a shard (part of a sharded job): the job it is part of */
+  parent_id?: number | null;
 }
 
 /** POST /api/images: one per file; created false when the same bytes were there already. */
