@@ -15,7 +15,7 @@ import pytest
 from playwright.sync_api import Browser, Page, expect
 
 from backend.main import FRONTEND_DIST
-from flatcell.db.models import Trial
+from flatcell.db.models import PolicyVersion, Trial
 from tests.backend.test_annotation_api import label, nxt, seed
 from tests.e2e.browser import chromium, watch_csp
 from tests.helpers import fabric_png
@@ -34,7 +34,9 @@ def log_in(browser: Browser, server: str, key: str, blocked: list[str],
     return page
 
 
-def test_start_refuse_follow_and_cancel_jobs_from_the_form(server: str, keys) -> None:  # type: ignore[no-untyped-def]
+def test_start_refuse_follow_and_cancel_jobs_from_the_form(server: str, keys, db) -> None:  # type: ignore[no-untyped-def]
+    with db.session(write=True) as s:  # a trained policy, as a train job registers it
+        s.add(PolicyVersion(name="demo", version=1, checkpoint="models/demo-1.pt", config={}))
     with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
             chromium() as browser:
         blocked: list[str] = []
@@ -56,6 +58,8 @@ def test_start_refuse_follow_and_cancel_jobs_from_the_form(server: str, keys) ->
         offered = form.locator('input[data-group="policies"]')
         names = [p["name"] for p in sup.get("/api/policies").json()["data"]]
         expect(offered).to_have_count(len(names))
+        assert "learned/demo@1" in names
+        expect(form.locator('input[data-group="policies"][value="learned/demo@1"]')).to_have_count(1)
         form.locator('input[data-group="policies"][value="random"]').check()
 
         # A refused value: the server's 422 message shows inline and no job is made.
