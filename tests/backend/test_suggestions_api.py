@@ -123,6 +123,10 @@ def test_a_label_on_a_simulated_image_queues_its_execution(
         row = s.scalars(select(LabelExecution)).one()
         job = s.get(Job, row.job_id)
         assert job is not None and (job.kind, job.priority) == ("execute-label", 100)
+    # the dashboard's list leaves the internal job out unless asked for by kind
+    assert sup.get("/api/jobs").json()["count"] == 0
+    listed = sup.get("/api/jobs", params={"kind": "execute-label"}).json()
+    assert [j["params"] for j in listed["data"]] == [{"annotation_id": aid}]
     # clients cannot queue the internal kind themselves
     r = as_role["client"].post("/api/jobs", json={"kind": "execute-label",
                                                    "params": {"annotation_id": aid}})

@@ -107,7 +107,8 @@ def list_jobs(session: ReadSession, user: JobClient, status: JobStatus | None = 
               = None, offset: Offset = 0,
               limit: Annotated[int, Query(ge=1, le=500)] = 50) -> object:
     conds = [c for c in ((Job.status == status) if status else None,
-                         (Job.kind == kind) if kind else None,
+                         # internal jobs (an executed label each) only when asked for by kind
+                         (Job.kind == kind) if kind else Job.kind.not_in(INTERNAL_KINDS),
                          Job.parent_id.is_(None)) if c is not None]  # shards: under their job
     if has_trials is not None:  # a sharded job's trials are its own (the shards run them)
         with_trials = exists().where(Trial.job_id == Job.id)
@@ -236,7 +237,8 @@ def workers(session: ReadSession, _: JobClient) -> object:
 
 def _recent_jobs(db: DatabaseDep, user: Annotator, limit: int) -> dict[int, JobPublic]:
     with db.session() as s:
-        rows = s.scalars(select(Job).where(*service.visible_to(user))
+        rows = s.scalars(select(Job).where(*service.visible_to(user),
+                                           Job.kind.not_in(INTERNAL_KINDS))
                          .order_by(Job.id.desc()).limit(limit))
         return {r.id: JobPublic.model_validate(r) for r in rows}
 
