@@ -14,8 +14,9 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import torch
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
 
 from flatcell.db.models import Job, PolicyVersion
 from flatcell.errors import InvalidInput
@@ -78,18 +79,23 @@ def run_rl(ctx: JobContext, job: Job) -> dict:
 
     def progress(phase: str, epoch: int, total: int, metrics: dict[str, float]) -> None:
         nonlocal done
-        ctx.check()
+        ctx.between()  # the cell is idle while training: executed labels may run now
         done += 1
-        ctx.view("show_status", job_id=job.id, kind="rl", trial=None, step=done,
-                 coverage=None, reward=None, policy=p["parent"])
+        ctx.view("show_status", job_id=job.id, kind=f"rl · {phase} epoch {epoch}/{total}",
+                 policy=p["parent"])
+        latest = {"phase": phase, "epoch": epoch, "epochs": total,
+                  **{k: round(float(v), 6) for k, v in metrics.items() if np.isfinite(v)}}
         with ctx.db.session(write=True) as s:
             set_progress(s, job.id, done)
+            # the latest epoch's figures for the event stream (the final result replaces them)
+            s.execute(update(Job).where(Job.id == job.id).values(result={"latest": latest}))
 
     def pretrained(c: CriticEnsemble) -> None:
         phase_file.parent.mkdir(parents=True, exist_ok=True)
         torch.save({"critic": c.state_dict(), "critic_config": c.cfg.as_dict()}, phase_file)
 
-    result = run_round(pn, an, critic, train, val, cfg, progress, on_pretrained=pretrained)
+    result = run_round(pn, an, critic, train, val, cfg, progress, on_pretrained=pretrained,
+                       tick=ctx.check)  # a cancel lands within one iteration
     options = {"decision": p["decision"], "avoid_repeats": True, "tta": False}
     with ctx.db.session(write=True) as s:
         version = (s.scalar(select(func.max(PolicyVersion.version))

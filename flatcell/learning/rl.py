@@ -204,10 +204,12 @@ def _log(curves: Curves, net: str, metrics: dict[str, float]) -> None:
 
 def run_round(pn: ProposalNet, an: ActionNet, critic: CriticEnsemble | None, data: Tuples,
               val: Tuples, cfg: RLConfig, progress: Progress | None = None,
-              on_pretrained: Callable[[CriticEnsemble], None] | None = None) -> RoundResult:
+              on_pretrained: Callable[[CriticEnsemble], None] | None = None,
+              tick: Callable[[], None] = lambda: None) -> RoundResult:
     """Pre-train the critic (when ``cfg.pretrain_epochs``), then train jointly. ``data`` and
     ``val`` carry the parent's PN maps (`fill_grasp`). A given ``critic`` (round 2: round 1's)
-    starts from its weights; the inputs are not modified."""
+    starts from its weights; the inputs are not modified. ``tick`` runs before every iteration
+    (a cancel check)."""
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     dev = cfg.device
@@ -251,6 +253,7 @@ def run_round(pn: ProposalNet, an: ActionNet, critic: CriticEnsemble | None, dat
         sampler = _Sampler(explore.tensors(dev), cfg.batch, cfg.seed, cfg.augment)
         for epoch in range(1, cfg.pretrain_epochs + 1):
             for b in sampler.epoch():
+                tick()
                 _log(curves, "critic", critic_step(critic, opt, b))
             pre_val = validate(epoch, "critic")
         if on_pretrained:
@@ -264,6 +267,7 @@ def run_round(pn: ProposalNet, an: ActionNet, critic: CriticEnsemble | None, dat
     joint_val: dict[str, float] = {}
     for epoch in range(1, cfg.joint_epochs + 1):
         for b in actor_sampler.epoch():
+            tick()
             _log(curves, "critic", critic_step(critic, copt, critic_sampler.draw()))
             critic.eval()
             an.train()
