@@ -169,7 +169,6 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
       if (job.kind === "evaluate") void evaluations.load();
       if (job.kind === "train") {
         void curves.load();
-  void labellers.load();
         void newJob.load(); // its policy is offered now
       }
     }
@@ -219,6 +218,7 @@ export function mountDashboard(root: HTMLElement, me: Me, cfg: UiConfig, logout:
   void evaluations.load();
   void curves.load();
   void newJob.load();
+  void labellers.load();
 
   return () => {
     closeEvents();

@@ -56,7 +56,7 @@ export function labellersTable(rows: LabellerRow[]): string {
     )
     .join("");
   return `<div class="table-wrap"><table class="labellers">
-    <thead><tr><th>Demonstrator</th><th>Labels</th><th>Median s / label</th>
+    <thead><tr><th>Demonstrator</th><th>Labels</th><th title="median">s / label</th>
       <th title="exact candidate pair; mean point distance">Agreement with others</th>
       <th title="on simulated images the oracle labelled">Agreement with the oracle</th>
       <th title="executed on the simulated cell">Mean reward</th><th>Suggestions</th></tr></thead>

@@ -32,6 +32,7 @@ def test_accept_a_suggestion_with_enter_and_see_the_label_executed(
     with db.session(write=True) as s:
         register_shipped(s, settings.data_dir)
         key = create_key(s, "dee", "demonstrator")[1]
+        supervisor = create_key(s, "sam", "supervisor")[1]
         create_job(s, "generate", {"count": 3, "seed_start": 720}, created_by=None)
     Worker(quiet, lease_s=5).run(exit_when_idle=True)  # the simulated images, with their starts
     monkeypatch.setenv("FLATCELL_VIEWER_ENABLED", "false")
@@ -60,6 +61,18 @@ def test_accept_a_suggestion_with_enter_and_see_the_label_executed(
             expect(page.locator("#result-after")).to_have_attribute("src", re.compile("^blob:"))
             page.screenshot(path=str(tmp_path / "executed.png"))
             assert blocked == [], blocked
+
+            # the supervisor's labellers panel: dee's label, the suggestion accepted, a reward
+            board = browser.new_page(viewport={"width": 1400, "height": 1000})
+            board_blocked = watch_csp(board)
+            board.goto(base)
+            board.fill("#key", supervisor)
+            board.press("#key", "Enter")
+            row = board.locator('#labellers tr[data-annotator="dee"]')
+            expect(row).to_contain_text("accepted 100%", timeout=20_000)
+            expect(row.locator("td").nth(5)).not_to_have_text("–")  # the mean reward
+            board.locator("#labellers").screenshot(path=str(tmp_path / "labellers.png"))
+            assert board_blocked == [], board_blocked
     finally:
         stop(worker)
     with db.session() as s:
