@@ -44,7 +44,8 @@ def exportable(session: Session, *, sources: tuple[AnnotationSource, ...],
     query = (
         select(Annotation)
         .options(joinedload(Annotation.image), joinedload(Annotation.left),
-                 joinedload(Annotation.right), joinedload(Annotation.annotator))
+                 joinedload(Annotation.right), joinedload(Annotation.annotator),
+                 joinedload(Annotation.execution))
         .where(Annotation.kind == AnnotationKind.label, Annotation.undone_at.is_(None),
                Annotation.review != Review.rejected, Annotation.source.in_(sources))
         .order_by(Annotation.id)
@@ -94,7 +95,11 @@ def _record(ann: Annotation, **extra: object) -> dict[str, object]:
     return {
         "annotation_id": ann.id, "image_id": ann.image_id, "image_sha256": ann.image.sha256,
         "annotator": ann.annotator.name, "source": ann.source.value,
-        "lead_time_s": ann.lead_time_s, "created_at": ann.created_at.isoformat() + "Z", **extra,
+        "lead_time_s": ann.lead_time_s, "created_at": ann.created_at.isoformat() + "Z",
+        # the label's outcome on the simulated cell (to weight or filter demonstrations by it)
+        # and what became of a policy's suggestion
+        "executed_reward": ann.execution.reward if ann.execution is not None else None,
+        "suggested_by": ann.suggested_by, "suggestion_outcome": ann.suggestion_outcome, **extra,
     }
 
 

@@ -95,3 +95,10 @@ def test_training_can_leave_out_human_labels_by_their_executed_reward(
         # the low-reward label goes; the one never executed stays
         assert [a.id for a in exportable(s, sources=human, min_human_reward=0.1)] == \
             [ids[0], ids[2]]
+        from flatcell.export import export_npz
+
+        export_npz(exportable(s, sources=human), store, settings, settings.data_dir / "npz")
+    import json
+
+    index = json.loads((settings.data_dir / "npz" / "index.json").read_text())
+    assert [r["executed_reward"] for r in index["samples"]] == [0.8, -0.2, None]
