@@ -140,15 +140,21 @@ def rl_round(
     = None,
     decision: Annotated[str, typer.Option(help="the new policy's default decision: an, pn, "
                                           "critic")] = "an",
+    with_jobs: Annotated[str, typer.Option(
+        help="earlier collect jobs whose tuples join this round's (comma-separated ids)")] = "",
     here: Annotated[bool, typer.Option(help="work on the round in this process too (else "
                                        "only the running workers do)")] = True,
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
 ) -> None:
     """Collect with PARENT, then train a round of joint RL from it: a new policy version."""
-    from cli.main import _session, err
+    from cli.main import _fail, _session, err
     from flatcell.config import get_settings
     from flatcell.jobs.service import create_job
 
+    try:
+        extra = [int(x) for x in with_jobs.split(",") if x.strip()]
+    except ValueError:
+        _fail(f"--with-jobs takes comma-separated job ids, not {with_jobs!r}")
     start = round_seed_start(parent) if seed_start is None else seed_start
     common = {"policy": parent, "max_ops": max_ops, "sigma_px": sigma_px}
     collect = [("explore", {**common, "trials": explore_trials, "seed_start": start,
@@ -162,7 +168,7 @@ def rl_round(
                for what, params in collect]
     err.print(f"collect jobs {ids[0]} (exploration) and {ids[1]} (exploitation) with {parent}")
     _run(ids, "collecting", here)
-    rl_params = {"parent": parent, "collect_jobs": ids, "name": name,
+    rl_params = {"parent": parent, "collect_jobs": ids + extra, "name": name,
                  "joint_epochs": joint_epochs, "pretrain_epochs": pretrain_epochs,
                  "decision": decision}
     with _session(write=True) as s:

@@ -1,0 +1,51 @@
+"""`flatcell rl round`, run as a user runs it: collect, train, register; a rerun resumes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from sqlalchemy import func, select
+
+from flatcell.config import Settings
+from flatcell.db.models import Job, PolicyVersion
+from flatcell.db.session import Database
+
+pytestmark = pytest.mark.timeout(600)
+ROUND = ["rl", "round", "--parent", "learned/il@1", "--explore-trials", "2",
+         "--exploit-trials", "2", "--max-ops", "1", "--pretrain-epochs", "1",
+         "--joint-epochs", "1", "--json"]
+
+
+def flatcell(settings: Settings, *args: str) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir), "MUJOCO_GL": "egl"}
+    env.pop("FLATCELL_DATABASE_URL", None)
+    return subprocess.run([sys.executable, "-m", "cli", *args], env=env, capture_output=True,
+                          text=True, timeout=500)
+
+
+def test_a_round_in_one_command_then_resumed(settings: Settings, db: Database) -> None:
+    assert flatcell(settings, "bootstrap", "--generate", "0").returncode == 0
+    bad = flatcell(settings, *ROUND, "--with-jobs", "one")
+    assert bad.returncode == 2 and "comma-separated job ids" in bad.stderr
+    first = flatcell(settings, *ROUND)
+    assert first.returncode == 0, first.stderr
+    out = json.loads(first.stdout)
+    assert out["policy"] == "learned/rl@1" and out["dataset"]["tuples"] >= 4
+    assert out["dataset"]["explored"] >= 2 and out["dataset"]["exploited"] >= 2
+    with db.session() as s:
+        kinds = {j.kind: j.status.value for j in s.scalars(select(Job))}
+        row = s.scalar(select(PolicyVersion).where(PolicyVersion.name == "rl"))
+    assert kinds == {"collect": "succeeded", "rl": "succeeded"}
+    assert row is not None and row.config["parent"] == "learned/il@1"
+    # The same command again finds its jobs by their keys: nothing new is collected or trained.
+    again = flatcell(settings, *ROUND)
+    assert again.returncode == 0, again.stderr
+    assert json.loads(again.stdout)["rl_job"] == out["rl_job"]
+    with db.session() as s:
+        assert s.scalar(select(func.count(Job.id))) == 3
+        assert s.scalar(select(func.count(PolicyVersion.id))
+                        .where(PolicyVersion.name == "rl")) == 1
