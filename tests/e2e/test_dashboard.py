@@ -171,13 +171,16 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             expect(table2.locator("td.policy")).to_have_text("wrinkle")
             assert page.evaluate("window.__sameDocument") is True, "the page reloaded"
 
-            # At 1000×700 nothing is clipped: every table fits its panel, and the scene is not
-            # under viser's panel (docked beside it).
-            page.set_viewport_size({"width": 1000, "height": 700})
-            page.wait_for_timeout(500)
-            for wrap in page.locator("main.dashboard .table-wrap").all():
-                fits = wrap.evaluate("e => [e.scrollWidth, e.clientWidth, e.closest('section').id]")
-                assert fits[0] <= fits[1] + 1, f"the table of #{fits[2]} is clipped: {fits}"
+            # At 1400×1000 (two columns) and at 1000×700 (one) nothing is clipped: every table
+            # fits its panel, and the scene is not under viser's panel (docked beside it).
+            for size in ({"width": 1400, "height": 1000}, {"width": 1000, "height": 700}):
+                page.set_viewport_size(size)
+                page.wait_for_timeout(500)
+                for wrap in page.locator("main.dashboard .table-wrap").all():
+                    fits = wrap.evaluate(
+                        "e => [e.scrollWidth, e.clientWidth, e.closest('section').id]")
+                    assert fits[0] <= fits[1] + 1, \
+                        f"at {size} the table of #{fits[2]} is clipped: {fits}"
             panel = page.locator("section#viewer3d").bounding_box()
             assert panel is not None and panel["x"] + panel["width"] <= 1000
             canvas = scene.bounding_box()
