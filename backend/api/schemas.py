@@ -150,7 +150,8 @@ class ExecutionPublic(BaseModel):
 
     annotation_id: int
     image_id: int
-    status: str = Field(description="queued, running, done or failed")
+    status: str = Field(description="queued, running, done, failed, or cancelled (the label "
+                        "was undone before a worker began)")
     coverage_before: float | None
     coverage_after: float | None
     reward: float | None

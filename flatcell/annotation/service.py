@@ -19,6 +19,8 @@ from flatcell.db.models import (
     Annotator,
     Candidate,
     Image,
+    Job,
+    JobStatus,
     LabelExecution,
     Review,
     Role,
@@ -230,6 +232,19 @@ def queue_execution(session: Session, annotation: Annotation) -> LabelExecution:
     return row
 
 
+def _cancel_execution(session: Session, annotation_id: int, now: dt.datetime) -> None:
+    """An undone label's execution that no worker has started is not run (one that has, ends
+    and stays for the record)."""
+    row = session.scalar(select(LabelExecution).where(
+        LabelExecution.annotation_id == annotation_id, LabelExecution.status == "queued"))
+    if row is None:
+        return
+    job = session.get(Job, row.job_id) if row.job_id is not None else None
+    if job is not None and job.status == JobStatus.queued:
+        job.status, job.cancel_requested, job.finished_at = JobStatus.cancelled, True, now
+        row.status, row.finished_at = "cancelled", now
+
+
 def execution_of(session: Session, user: Annotator, annotation_id: int) -> LabelExecution:
     """The execution of a label: a demonstrator sees only their own labels' (another's reads
     as missing); supervisors and admins see all."""
@@ -284,6 +299,7 @@ def undo_last(
     last.undone_at = now
     if last.kind == AnnotationKind.label:
         _count_label(session, last.image_id, -1)
+        _cancel_execution(session, last.id, now)
     image = session.get(Image, last.image_id, populate_existing=True)
     assert image is not None
     if image.lease_expires_at is not None and image.lease_expires_at > now \

@@ -227,7 +227,8 @@ class LabelExecution(Base):
     annotation_id: Mapped[int] = mapped_column(
         ForeignKey("annotations.id", ondelete="CASCADE"), unique=True)
     job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id", ondelete="SET NULL"))
-    status: Mapped[str] = mapped_column(String(16), default="queued")  # running, done, failed
+    # queued, running, done, failed; cancelled: its label was undone before a worker began
+    status: Mapped[str] = mapped_column(String(16), default="queued")
     action_px: Mapped[list | None] = mapped_column(JSON)
     before_sha: Mapped[str | None] = mapped_column(String(64))
     after_sha: Mapped[str | None] = mapped_column(String(64))

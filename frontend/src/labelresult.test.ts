@@ -32,7 +32,8 @@ describe("the executed result line", () => {
   });
 
   it("is final once done or failed, and polls fast first", () => {
-    expect(isFinal("done") && isFinal("failed")).toBe(true);
+    expect(isFinal("done") && isFinal("failed") && isFinal("cancelled")).toBe(true);
+    expect(resultLine({ ...base, status: "cancelled" })).toContain("undone");
     expect(isFinal("queued") || isFinal("running")).toBe(false);
     expect(pollDelay(0)).toBe(400);
     expect(pollDelay(20_000)).toBe(2000);

@@ -1,7 +1,7 @@
 // The executed result of the last label (annotate page): what the pull did on the simulated
 // cell from the image's start. Polled, never awaited by the labelling loop.
 
-export type ExecutionStatus = "queued" | "running" | "done" | "failed";
+export type ExecutionStatus = "queued" | "running" | "done" | "failed" | "cancelled";
 
 export interface Execution {
   annotation_id: number;
@@ -28,7 +28,7 @@ export const POLL_MS = 400; // first polls: the result usually lands in 2–5 s
 export const GIVE_UP_MS = 120_000;
 
 export function isFinal(status: ExecutionStatus): boolean {
-  return status === "done" || status === "failed";
+  return status === "done" || status === "failed" || status === "cancelled";
 }
 
 /** Poll every 400 ms for the first 10 s, then every 2 s. */
@@ -42,6 +42,7 @@ const pc = (v: number | null) => (v === null ? "–" : `${Math.round(v * 100)}%`
 export function resultLine(e: Execution): string {
   if (e.status === "queued") return `image ${e.image_id}: waiting for the cell…`;
   if (e.status === "running") return `image ${e.image_id}: the arms are pulling…`;
+  if (e.status === "cancelled") return `image ${e.image_id}: not executed (the label was undone)`;
   if (e.status === "failed") return `image ${e.image_id}: not executed (${e.error ?? "failed"})`;
   if (e.coverage_after === null) {
     return `image ${e.image_id}: the pull could not be made (${e.stop_reason ?? "?"})`;

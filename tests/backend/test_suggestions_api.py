@@ -123,6 +123,12 @@ def test_a_label_on_a_simulated_image_queues_its_execution(
         row = s.scalars(select(LabelExecution)).one()
         job = s.get(Job, row.job_id)
         assert job is not None and (job.kind, job.priority) == ("execute-label", 100)
+    # undone before a worker began: its execution is not run
+    assert dee.post("/api/annotation/undo").status_code == 200
+    assert dee.get(f"/api/annotation/executions/{aid}").json()["status"] == "cancelled"
+    with db.session() as s:
+        job = s.get(Job, row.job_id)
+        assert job is not None and job.status.value == "cancelled"
     # the dashboard's list leaves the internal job out unless asked for by kind
     assert sup.get("/api/jobs").json()["count"] == 0
     listed = sup.get("/api/jobs", params={"kind": "execute-label"}).json()
