@@ -95,7 +95,7 @@ def run_rl(ctx: JobContext, job: Job) -> dict:
         torch.save({"critic": c.state_dict(), "critic_config": c.cfg.as_dict()}, phase_file)
 
     result = run_round(pn, an, critic, train, val, cfg, progress, on_pretrained=pretrained,
-                       tick=ctx.check)  # a cancel lands within one iteration
+                       tick=ctx.between)  # a cancel or an executed label: within one iteration
     options = {"decision": p["decision"], "avoid_repeats": True, "tta": False}
     with ctx.db.session(write=True) as s:
         version = (s.scalar(select(func.max(PolicyVersion.version))

@@ -17,6 +17,7 @@ MINIMAL: dict[str, dict[str, Any]] = {
     "collect": {"policy": "wrinkle", "trials": 3},
     "evaluate": {"policies": ["random"]},
     "train": {},
+    "rl": {"parent": "learned/il@1", "collect_jobs": [1]},
 }
 
 
@@ -220,14 +221,17 @@ def test_learned_options_parse(query: str, options: dict[str, str | bool]) -> No
 
 
 @pytest.mark.parametrize(("query", "says"), [
-    ("decision=xx", "decision='xx' in 'learned/il@1?decision=xx': choose from ['an', 'pn']"),
-    ("decision=", "choose from ['an', 'pn']"),
+    ("decision=xx", ("decision='xx' in 'learned/il@1?decision=xx': choose from ['an', 'pn', "
+                     "'critic']")),
+    ("decision=", "choose from ['an', 'pn', 'critic']"),
+    ("top_k=0", "top_k='0' in 'learned/il@1?top_k=0': choose from 1 to 64"),
+    ("top_k=many", "choose from 1 to 64"),
     ("snap=yes", "snap='yes' in 'learned/il@1?snap=yes': choose from ['true', 'false']"),
     ("tta=1", "tta='1'"),
     ("avoid_repeats=True", "choose from ['true', 'false']"),  # the values are lower case
     ("snap", "snap=''"),
     ("speed=fast", ("unknown option 'speed' of learned/il@1; choose from "
-                    "['avoid_repeats', 'decision', 'snap', 'tta']")),
+                    "['avoid_repeats', 'decision', 'snap', 'top_k', 'tta']")),
 ])
 def test_bad_learned_options_are_refused_naming_the_allowed_values(query: str, says: str) -> None:
     name = f"learned/il@1?{query}"
@@ -237,3 +241,14 @@ def test_bad_learned_options_are_refused_naming_the_allowed_values(query: str, s
     # …and a job naming it is refused as bad input, with the same words, under its field
     message = refused("flatten", {"policy": name, "trials": 1}).message
     assert message.startswith("invalid flatten params: policy: ") and says in message
+
+
+def test_rl_params() -> None:
+    clean = validate_params("rl", {"parent": "learned/il@1", "collect_jobs": [3, 4]})
+    assert clean["pretrain_epochs"] is None and clean["decision"] == "an"  # the parent decides
+    assert "must be a learned policy" in refused("rl", {"parent": "wrinkle",
+                                                        "collect_jobs": [1]}).message
+    assert "listed twice" in refused("rl", {"parent": "learned/il@1",
+                                            "collect_jobs": [1, 1]}).message
+    assert "collect_jobs" in refused("rl", {"parent": "learned/il@1",
+                                            "collect_jobs": []}).message
