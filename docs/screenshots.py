@@ -42,6 +42,7 @@ def close_toast(page) -> None:  # type: ignore[no-untyped-def]
         if "/viewer/" in frame.url:
             with contextlib.suppress(PlaywrightTimeout):  # no toast: a GPU, or a viser without
                 frame.wait_for_function(CLOSE_TOAST, timeout=8000)
+                page.wait_for_timeout(800)  # it fades out
 
 
 def stop_up(up: subprocess.Popen) -> None:
