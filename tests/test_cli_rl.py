@@ -17,7 +17,7 @@ from flatcell.db.session import Database
 pytestmark = pytest.mark.timeout(600)
 ROUND = ["rl", "round", "--parent", "learned/il@1", "--explore-trials", "2",
          "--exploit-trials", "2", "--max-ops", "1", "--pretrain-epochs", "1",
-         "--joint-epochs", "1", "--json"]
+         "--joint-epochs", "1", "--name", "r", "--json"]
 
 
 def flatcell(settings: Settings, *args: str) -> subprocess.CompletedProcess[str]:
@@ -34,11 +34,11 @@ def test_a_round_in_one_command_then_resumed(settings: Settings, db: Database) -
     first = flatcell(settings, *ROUND)
     assert first.returncode == 0, first.stderr
     out = json.loads(first.stdout)
-    assert out["policy"] == "learned/rl@1" and out["dataset"]["tuples"] >= 4
+    assert out["policy"] == "learned/r@1" and out["dataset"]["tuples"] >= 4
     assert out["dataset"]["explored"] >= 2 and out["dataset"]["exploited"] >= 2
     with db.session() as s:
         kinds = {j.kind: j.status.value for j in s.scalars(select(Job))}
-        row = s.scalar(select(PolicyVersion).where(PolicyVersion.name == "rl"))
+        row = s.scalar(select(PolicyVersion).where(PolicyVersion.name == "r"))
     assert kinds == {"collect": "succeeded", "rl": "succeeded"}
     assert row is not None and row.config["parent"] == "learned/il@1"
     # The same command again finds its jobs by their keys: nothing new is collected or trained.
@@ -48,4 +48,4 @@ def test_a_round_in_one_command_then_resumed(settings: Settings, db: Database) -
     with db.session() as s:
         assert s.scalar(select(func.count(Job.id))) == 3
         assert s.scalar(select(func.count(PolicyVersion.id))
-                        .where(PolicyVersion.name == "rl")) == 1
+                        .where(PolicyVersion.name == "r")) == 1

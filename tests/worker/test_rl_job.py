@@ -27,7 +27,7 @@ def post_rl(client: httpx.Client, **params: object) -> httpx.Response:
 def test_a_round_from_collect_jobs(settings: Settings, db: Database,
                                    as_role: dict[str, httpx.Client]) -> None:
     with db.session(write=True) as s:
-        assert register_shipped(s, settings.data_dir) == [IL]
+        assert IL in register_shipped(s, settings.data_dir)  # with the shipped RL rounds
     common = {"policy": IL, "trials": 2, "max_ops": 1}
     explore = run_job(settings, db, "collect", {**common, "seed_start": 700,
                                                 "explore_fraction": 1.0})
@@ -67,31 +67,32 @@ def test_a_round_from_collect_jobs(settings: Settings, db: Database,
     sup.post(f"/api/jobs/{queued.json()['id']}/cancel")
 
     job = run_job(settings, db, "rl", {"parent": IL, "collect_jobs": [explore, exploit],
-                                       "pretrain_epochs": 1, "joint_epochs": 1, "batch": 4})
+                                       "name": "r", "pretrain_epochs": 1, "joint_epochs": 1,
+                                       "batch": 4})
     with db.session() as s:
-        row = s.scalar(select(PolicyVersion).where(PolicyVersion.name == "rl"))
-        assert row is not None and row.job_id == job and row.policy_name == "learned/rl@1"
+        row = s.scalar(select(PolicyVersion).where(PolicyVersion.name == "r"))
+        assert row is not None and row.job_id == job and row.policy_name == "learned/r@1"
         assert row.config["parent"] == IL and row.config["critic"] is True
         assert row.summary["dataset"]["tuples"] == stats.tuples
         nets = set(s.scalars(select(TrainingMetric.network).where(
             TrainingMetric.policy_id == row.id)))
     assert {"critic", "actor", "critic_val"} <= nets
-    curves = sup.get("/api/policies/learned/rl@1/metrics").json()["data"]
+    curves = sup.get("/api/policies/learned/r@1/metrics").json()["data"]
     assert {p["name"] for p in curves if p["network"] == "critic"} == {
         "critic_loss", "mean_q", "batch_reward"}
 
     # The child acts with its actor, or lets its critic choose; the parent has no critic.
-    run_job(settings, db, "flatten", {**common, "policy": "learned/rl@1?decision=critic",
+    run_job(settings, db, "flatten", {**common, "policy": "learned/r@1?decision=critic",
                                       "trials": 1, "seed_start": 740})
     r = sup.post("/api/jobs", json={"kind": "flatten", "params": {
         **common, "policy": f"{IL}?decision=critic"}})
     assert r.status_code == 422 and "needs a policy with a critic" in r.json()["detail"]
 
     # Round 2 starts from the child's critic: no pre-training unless asked for.
-    run_job(settings, db, "rl", {"parent": "learned/rl@1", "collect_jobs": [exploit],
-                                 "joint_epochs": 1, "batch": 4})
+    run_job(settings, db, "rl", {"parent": "learned/r@1", "collect_jobs": [exploit],
+                                 "name": "r", "joint_epochs": 1, "batch": 4})
     with db.session() as s:
-        second = s.scalar(select(PolicyVersion).where(PolicyVersion.name == "rl",
+        second = s.scalar(select(PolicyVersion).where(PolicyVersion.name == "r",
                                                       PolicyVersion.version == 2))
-        assert second is not None and second.config["parent"] == "learned/rl@1"
+        assert second is not None and second.config["parent"] == "learned/r@1"
         assert second.summary["pretrain_iterations"] == 0
