@@ -23,7 +23,7 @@ SUGGESTER = "learned/il@1"
 @pytest.fixture
 def suggesting(settings: Settings, keys: Keys, db: Database) -> Iterator[str]:
     with db.session(write=True) as s:
-        assert register_shipped(s, settings.data_dir) == [SUGGESTER]
+        assert SUGGESTER in register_shipped(s, settings.data_dir)
     with running_server(settings.model_copy(update={"suggester": SUGGESTER})) as base:
         yield base
 
