@@ -47,6 +47,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 
 
+QUICK_VARIANTS = ["an_raw", "an_snapped", "pn_alone", "critic_k8"]  # one of each decision
+
+
 def checkpoints() -> dict[str, Path]:
     found = {f"learned/{s.name}@{s.version}": s.path for s in SHIPPED if s.path.exists()}
     for item in filter(None, os.environ.get("FLATCELL_BENCH_CHECKPOINTS", "").split(",")):
@@ -72,7 +75,11 @@ def run(quick: bool = False, n: int | None = None) -> dict[str, Any]:
     n = n or (2 if quick else 50)
     seeds = list(range(HELD_OUT_SEED, HELD_OUT_SEED + n))
     nets = checkpoints()
-    wanted = [v for v in os.environ.get("FLATCELL_BENCH_VARIANTS", "").split(",") if v]
+    if quick:  # the first and the last shipped policy: one without a critic, one with
+        names = list(nets)
+        nets = {k: nets[k] for k in {names[0], names[-1]}}
+    wanted = [v for v in os.environ.get("FLATCELL_BENCH_VARIANTS", "").split(",") if v] or (
+        QUICK_VARIANTS if quick else [])
     variants = {v: o for v, o in VARIANTS.items() if not wanted or v in wanted}
     policies = {}
     for name, path in nets.items():

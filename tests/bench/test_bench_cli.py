@@ -61,6 +61,9 @@ def test_imitation_bench_breaks_the_gap_down_per_decision() -> None:
     assert {"an_raw", "an_snapped", "pn_alone"} <= set(variants)
     for row in variants.values():
         assert 0 <= row["one_op_success"] <= 1 and row["point_error_px_median"] >= 0
+    # The RL rounds carry a critic, so they have its decision too; il@1 has none.
+    assert "critic_k8" in figures["checkpoints"]["learned/rl@2"]
+    assert "critic_k8" not in variants
 
 
 LOAD_KINDS = {
