@@ -56,7 +56,7 @@ def run_rl(ctx: JobContext, job: Job) -> dict:
             raise InvalidInput(f"unknown parent policy {p['parent']!r}")
         parent_ckpt = ctx.store.path(parent.checkpoint)
         blob = checkpoint_blob(parent_ckpt)
-        pn, an, train_cfg, _ = load_checkpoint(parent_ckpt)
+        pn, an, train_cfg, _ = load_checkpoint(blob)
         critic = load_critic(blob)
         pretrain = p["pretrain_epochs"]
         if pretrain is None:

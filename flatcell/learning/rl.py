@@ -234,7 +234,6 @@ def run_round(pn: ProposalNet, an: ActionNet, critic: CriticEnsemble | None, dat
         raise ValueError("no exploitation tuples: joint training needs the policy's own actions")
     curves: Curves = {}
     total = cfg.pretrain_epochs + cfg.joint_epochs
-    seconds: dict[str, float] = {}
 
     def validate(epoch: int, phase: str) -> dict[str, float]:
         m = evaluate_critic(critic, val, dev)

@@ -30,9 +30,8 @@ from flatcell.db.models import Step, Trial
 from flatcell.images import read_png
 from flatcell.jobs.service import collect_jobs
 from flatcell.learning.data import crop_for, preprocess
+from flatcell.perception import perceive
 from flatcell.storage import Store
-from flatcell.vision.candidates import grid_candidates
-from flatcell.vision.segment import segment
 
 
 @dataclass
@@ -106,12 +105,12 @@ def build_tuples(session: Session, store: Store, settings: Settings, job_ids: li
             skipped[reason] += 1
             continue
         rgb = read_png(store.step_path(step.before_sha))
-        seg = segment(rgb, min_fraction=settings.min_fabric_fraction,
-                      min_contrast=settings.min_fabric_contrast)
-        grid = grid_candidates(seg.mask, seg.centroid[0], spacing_px=settings.candidate_spacing_px,
-                               band_px=settings.center_band_px)
+        # The policy's own perception (worker.episodes.seeing); its coverage is not used here.
+        seen = perceive(rgb, full_area_px=float(rgb.shape[0] * rgb.shape[1]),
+                        spacing_px=settings.candidate_spacing_px, band_px=settings.center_band_px)
+        seg = seen.segmentation
         crop = crop_for(seg.mask, image_size, crop_side)
-        grey, m, c = preprocess(seg.seg, seg.mask, grid.all, crop)
+        grey, m, c = preprocess(seg.seg, seg.mask, seen.candidates.all, crop)
         executed = np.asarray(step.action_px, dtype=float).reshape(2, 2)
         noise = np.zeros(4) if step.noise_px is None else np.asarray(step.noise_px, dtype=float)
         chosen = executed - noise.reshape(2, 2)

@@ -199,9 +199,10 @@ def checkpoint_blob(path: Path, device: str = "cpu") -> dict[str, Any]:
     return torch.load(path, map_location=device, weights_only=True)
 
 
-def load_checkpoint(path: Path, device: str = "cpu") -> Checkpoint:
-    """A checkpoint as trained here or as shipped (half-precision weights load as float32)."""
-    blob = checkpoint_blob(path, device)
+def load_checkpoint(source: Path | dict[str, Any], device: str = "cpu") -> Checkpoint:
+    """A checkpoint as trained here or as shipped (half-precision weights load as float32),
+    from its file or from its blob already read (`checkpoint_blob`)."""
+    blob = source if isinstance(source, dict) else checkpoint_blob(source, device)
     cfg = TrainConfig(**{**blob["config"], "an_widths": tuple(blob["config"]["an_widths"]),
                          "device": device})
     pn = ProposalNet(in_channels=1, width=cfg.pn_width)

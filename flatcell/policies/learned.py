@@ -66,14 +66,15 @@ class LearnedPolicy(Policy):
         self.name = name
         self.version = version
         self.device = device
-        self.pn, self.an, self.cfg, own = load_checkpoint(checkpoint, device)
+        blob = checkpoint_blob(checkpoint, device)  # read once: networks, options, critic
+        self.pn, self.an, self.cfg, own = load_checkpoint(blob, device)
         self.decision: Decision = decision or own.get("decision", "an")
         self.snap = own.get("snap", True) if snap is None else snap
         self.avoid_repeats = own.get("avoid_repeats", True) if avoid_repeats is None \
             else avoid_repeats
         self.tta = own.get("tta", False) if tta is None else tta
         self.top_k = own.get("top_k", 8) if top_k is None else top_k
-        self.critic = load_critic(checkpoint_blob(checkpoint, device), device)
+        self.critic = load_critic(blob, device)
         if self.decision == "critic" and self.critic is None:
             raise ValueError(f"{name} has no critic (only RL policies do): decision=critic "
                              f"needs one")
