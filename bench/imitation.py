@@ -83,11 +83,10 @@ def run(quick: bool = False, n: int | None = None) -> dict[str, Any]:
     variants = {v: o for v, o in VARIANTS.items() if not wanted or v in wanted}
     policies = {}
     for name, path in nets.items():
+        critic = has_critic(path)  # read once per checkpoint, not per variant
         for v, opts in variants.items():
-            policy = LearnedPolicy(path, avoid_repeats=False, **opts) \
-                if opts["decision"] != "critic" or has_critic(path) else None
-            if policy is not None:
-                policies[(name, v)] = policy
+            if opts["decision"] != "critic" or critic:
+                policies[(name, v)] = LearnedPolicy(path, avoid_repeats=False, **opts)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as lib:
         cell = SimCell("I", library=Path(lib))  # a seed's second reset is the same state
