@@ -129,6 +129,13 @@ def rl_round(
     exploit_trials: Annotated[int, typer.Option(help="collect trials of the policy as is")]
     = 500,
     sigma_px: Annotated[float, typer.Option(help="exploration noise per coordinate, px")] = 6.0,
+    branches: Annotated[int, typer.Option(
+        help="simulated cell: other candidate pairs tried (and undone) from each collected "
+        "state")] = 0,
+    branch_sigma_px: Annotated[float, typer.Option(
+        help="how far the branches stray from the policy's pair, px per coordinate")] = 12.0,
+    branch_top: Annotated[int, typer.Option(
+        help="of the branches, the policy's next candidate pairs (the rest are noisy)")] = 0,
     max_ops: Annotated[int, typer.Option(help="operations per collect trial at most")] = 5,
     seed_start: Annotated[int | None, typer.Option(
         help="the collection's first seed (default: one per parent, see round_seed_start)")]
@@ -140,6 +147,12 @@ def rl_round(
     = None,
     decision: Annotated[str, typer.Option(help="the new policy's default decision: an, pn, "
                                           "critic")] = "an",
+    anchor: Annotated[str, typer.Option(help="the actor's imitation target: best (the best "
+                                        "pair tried in the state) or parent")] = "best",
+    pn_lr: Annotated[float, typer.Option(help="the PN decoder's rate; 0 freezes it")] = 1e-5,
+    pn_imitation: Annotated[float, typer.Option(
+        help="weight of the PN decoder's imitation of the anchor; 0: off")] = 0.0,
+    alpha: Annotated[float, typer.Option(help="TD3+BC's α (the critic's weight)")] = 1.0,
     with_jobs: Annotated[str, typer.Option(
         help="earlier collect jobs whose tuples join this round's (comma-separated ids)")] = "",
     here: Annotated[bool, typer.Option(help="work on the round in this process too (else "
@@ -157,20 +170,28 @@ def rl_round(
         _fail(f"--with-jobs takes comma-separated job ids, not {with_jobs!r}")
     start = round_seed_start(parent) if seed_start is None else seed_start
     common = {"policy": parent, "max_ops": max_ops, "sigma_px": sigma_px}
+    if branches:
+        common |= {"branches": branches, "branch_sigma_px": branch_sigma_px,
+                   "branch_top": branch_top}
     collect = [("explore", {**common, "trials": explore_trials, "seed_start": start,
                             "explore_fraction": 1.0}),
                ("exploit", {**common, "trials": exploit_trials,
                             "seed_start": start + explore_trials, "explore_fraction": 0.0})]
+    collect = [(what, params) for what, params in collect if params["trials"]]
+    if not collect:
+        _fail("nothing to collect: give --explore-trials or --exploit-trials")
     shard = get_settings().shard_trials
     with _session(write=True) as s:
         ids = [create_job(s, "collect", params, created_by=None, shard_trials=shard,
                           idempotency_key=f"rl-round {parent} {start} {what}")[0].id
                for what, params in collect]
-    err.print(f"collect jobs {ids[0]} (exploration) and {ids[1]} (exploitation) with {parent}")
+    named = ", ".join(f"{i} ({what})" for i, (what, _) in zip(ids, collect, strict=True))
+    err.print(f"collect jobs {named} with {parent}")
     _run(ids, "collecting", here)
     rl_params = {"parent": parent, "collect_jobs": ids + extra, "name": name,
                  "joint_epochs": joint_epochs, "pretrain_epochs": pretrain_epochs,
-                 "decision": decision}
+                 "decision": decision, "anchor": anchor, "pn_lr": pn_lr,
+                 "pn_imitation": pn_imitation, "alpha": alpha}
     with _session(write=True) as s:
         rl_id = create_job(s, "rl", rl_params, created_by=None,
                            idempotency_key=f"rl-round {parent} {start} rl")[0].id

@@ -14,7 +14,7 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
 from flatcell.cell import SUCCESS_COVERAGE, Action, Observation, OracleAccess, Snapshots
-from flatcell.db.models import Step, Trial, utcnow
+from flatcell.db.models import Step, StepBranch, Trial, utcnow
 from flatcell.episode import Episode, Seeing, Transition
 from flatcell.errors import InvalidInput
 from flatcell.images import encode_png
@@ -23,6 +23,7 @@ from flatcell.jobs.service import learned_policy
 from flatcell.perception import Perception
 from flatcell.policies import ORACLE, Policy, make_policy
 from flatcell.storage import Store
+from worker.branches import try_branches
 from worker.context import JobContext, LeaseLost
 
 
@@ -37,6 +38,9 @@ class TrialSpec:
     sigma_px: float = 0.0  # exploration noise on each coordinate (collect)
     fault_step: int | None = None  # fault drill before this step
     fault_kind: str = "nan"
+    branches: int = 0  # other pairs tried from each step's state (collect, sim only)
+    branch_sigma_px: float = 12.0
+    branch_top: int = 0  # of the branches, the learned policy's next candidate pairs
 
 
 def policy_for(ctx: JobContext, name: str) -> Policy:
@@ -125,9 +129,21 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
         ctx.view("show_status", job_id=job_id, kind=ctx.job_kind, trial=trial_id, step=step,
                  coverage=coverage, reward=reward, policy=policy.name)
 
+    branched: dict[int, list[StepBranch]] = {}
+
+    def proposals(seen: Perception, k: int) -> list:
+        pairs = getattr(policy, "candidate_pairs", None)  # learned policies (their critic's)
+        return pairs(seen, k) if k and pairs is not None else []
+
     def decided(k: int, obs: Observation, seen: Perception, action: Action) -> None:
         _show_decision(ctx, obs, seen, policy, action)
         show(k, seen.coverage)
+        if spec.branches:
+            branched[k] = try_branches(cell, ctx.store, see, trial_id=trial_id, seed=spec.seed,
+                                       trial_index=spec.index, step=k, obs=obs, seen=seen,
+                                       action=action, count=spec.branches,
+                                       sigma_px=spec.branch_sigma_px,
+                                       proposals=proposals(seen, spec.branch_top))
 
     episode = Episode(cell, policy, seed=spec.seed, trial_index=spec.index, max_ops=spec.max_ops,
                       see=see, sigma_px=spec.sigma_px, fault=(spec.fault_step, spec.fault_kind),
@@ -140,6 +156,7 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
         try:
             with ctx.db.session(write=True) as s:
                 s.add(step)
+                s.add_all(branched.pop(t.index, []))
         except IntegrityError:
             raise LeaseLost(f"step {t.index} of trial {trial.id} was already written") from None
         if t.ok and t.next_seen is not None and t.next_seen.coverage < SUCCESS_COVERAGE:

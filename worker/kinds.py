@@ -89,7 +89,10 @@ def _collect_specs(job: Job) -> list[TrialSpec]:
     n_explore = int(round(p["explore_fraction"] * p["trials"]))
     return [TrialSpec(index=i, policy=p["policy"], fabric=p["fabric"], tier=p["tier"],
                       seed=p["seed_start"] + i, max_ops=p["max_ops"],
-                      sigma_px=p["sigma_px"] if i < n_explore else 0.0)
+                      sigma_px=p["sigma_px"] if i < n_explore else 0.0,
+                      branches=p.get("branches", 0),
+                      branch_sigma_px=p.get("branch_sigma_px", 12.0),
+                      branch_top=p.get("branch_top", 0))
             for i in range(p["trials"])]
 
 
@@ -116,7 +119,7 @@ def run_flatten(ctx: JobContext, job: Job) -> dict:
 def _collect_result(job: Job, trials: list[Trial]) -> dict:
     n_explore = int(round(job.params["explore_fraction"] * job.params["trials"]))
     return {**_summary(trials), "exploration_trials": n_explore,
-            "sigma_px": job.params["sigma_px"]}
+            "sigma_px": job.params["sigma_px"], "branches": job.params.get("branches", 0)}
 
 
 def run_collect(ctx: JobContext, job: Job) -> dict:

@@ -23,7 +23,12 @@ from flatcell.errors import InvalidInput
 from flatcell.jobs.service import learned_policy, register_policy_version, set_progress
 from flatcell.learning.critic import CriticConfig, CriticEnsemble, load_critic
 from flatcell.learning.rl import RLConfig, fill_grasp, run_round
-from flatcell.learning.rl_data import build_tuples, split_by_trial
+from flatcell.learning.rl_data import (
+    anchored_share,
+    build_tuples,
+    split_by_trial,
+    with_anchors,
+)
 from flatcell.learning.train import checkpoint_blob, load_checkpoint
 from flatcell.storage import Store
 from worker.context import JobContext
@@ -36,7 +41,11 @@ def rl_config(p: dict, *, pretrain_epochs: int, image_size: int) -> RLConfig:
                     pretrain_epochs=pretrain_epochs, joint_epochs=p["joint_epochs"],
                     critic_lr=p["critic_lr"], joint_critic_lr=p["joint_critic_lr"],
                     actor_lr=p["actor_lr"], pn_lr=p["pn_lr"], batch=p["batch"],
-                    alpha=p["alpha"], seed=p["seed"], device=p["device"])
+                    alpha=p["alpha"], anchor=p.get("anchor", "parent"),
+                    anchor_margin=p.get("anchor_margin", 0.05),
+                    pn_imitation=p.get("pn_imitation", 0.0),
+                    pn_anchor=p.get("pn_anchor", 1.0), seed=p["seed"],
+                    device=p["device"])
 
 
 def save_rl_checkpoint(path: Path, pn: torch.nn.Module, an: torch.nn.Module,
@@ -70,6 +79,7 @@ def run_rl(ctx: JobContext, job: Job) -> dict:
     with ctx.db.session(write=True) as s:
         set_progress(s, job.id, 0, cfg.pretrain_epochs + cfg.joint_epochs)
     fill_grasp(pn, data)
+    with_anchors(data, cfg.anchor, cfg.anchor_margin)
     train, val = split_by_trial(data, cfg.val_fraction, cfg.seed)
     phase_file = ctx.store.path(f"checkpoints/rl-job-{job.id}-pretrained.pt")
     if phase_file.exists():  # taken over after pre-training: continue from its critic
@@ -104,7 +114,8 @@ def run_rl(ctx: JobContext, job: Job) -> dict:
         save_rl_checkpoint(ctx.store.path(rel), result.pn, result.an, result.critic,
                            blob["config"], cfg, options)
         config = {**blob["config"], "parent": p["parent"], "critic": True}
-        summary = {"parent": p["parent"], "dataset": stats.as_dict(), **result.figures,
+        summary = {"parent": p["parent"], "dataset": stats.as_dict(),
+                   "anchored_states": round(anchored_share(train), 4), **result.figures,
                    "seconds": result.seconds}
         row = register_policy_version(s, name=p["name"], version=version, checkpoint=rel,
                                       config={**config, "rl": cfg.as_dict(), "policy": options},

@@ -382,6 +382,29 @@ class Step(Base):
     trial: Mapped[Trial] = relationship(back_populates="steps")
 
 
+class StepBranch(Base):
+    """Another pair tried from a step's before-state (a `collect` job's ``branches``, cells with
+    snapshots only), then undone: the same state seen with several actions. Written in the
+    step's transaction; the trial itself went on with the step's own action."""
+
+    __tablename__ = "step_branches"
+    __table_args__ = (UniqueConstraint("trial_id", "step_index", "branch"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    trial_id: Mapped[int] = mapped_column(ForeignKey("trials.id", ondelete="CASCADE"), index=True)
+    step_index: Mapped[int] = mapped_column(Integer)
+    branch: Mapped[int] = mapped_column(Integer)  # 1, 2, … (0 is the step itself)
+    status: Mapped[str] = mapped_column(String(16))  # ok, failed
+    action_px: Mapped[list] = mapped_column(JSON)
+    noise_px: Mapped[list] = mapped_column(JSON)  # from the step's chosen (noise-free) pair
+    coverage_after: Mapped[float | None] = mapped_column(Float)
+    reward: Mapped[float | None] = mapped_column(Float)
+    after_sha: Mapped[str | None] = mapped_column(String(64))
+    stop_reason: Mapped[str | None] = mapped_column(String(16))
+    error: Mapped[str | None] = mapped_column(Text)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
+
+
 class SeedList(Base):
     """Fixed, stored seeds: every policy is evaluated on the same starts (paired comparisons)."""
 

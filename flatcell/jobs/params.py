@@ -152,6 +152,22 @@ class CollectParams(EpisodeParams):
 
     sigma_px: float = Field(6.0, ge=0.0, le=64.0)
     explore_fraction: float = Field(0.5, ge=0.0, le=1.0)
+    branches: int = Field(0, ge=0, le=8, description=(
+        "simulated cells only: at every step, also try this many other pairs (the step's "
+        "pair plus N(0, branch_sigma_px²) px) from the step's state, each undone, and store "
+        "them as exploration tuples of that state"))
+    branch_sigma_px: float = Field(12.0, gt=0.0, le=64.0)
+    branch_top: int = Field(0, ge=0, le=8, description=(
+        "learned policies: how many of the branches are the policy's next candidate pairs "
+        "(its AN's, its PN map's and the map's best: what its critic decision chooses among) "
+        "rather than noisy variants of its pair"))
+
+    @model_validator(mode="after")
+    def _branch_top(self) -> CollectParams:
+        if self.branch_top > self.branches:
+            raise ValueError(f"branch_top ({self.branch_top}) is more than branches "
+                             f"({self.branches})")
+        return self
 
 
 class EvaluateParams(_Params):
@@ -263,6 +279,14 @@ class RLParams(_Params):
     pn_lr: float = Field(1e-5, ge=0, le=1, description="the PN decoder's rate; 0 freezes it")
     batch: int = Field(32, ge=2, le=1024)
     critics: int = Field(2, ge=1, le=8, description="critic ensemble members (minimum taken)")
+    anchor: Literal["best", "parent"] = Field(
+        "best", description="the actor's imitation target: the best pair tried from the state "
+        "(collect branches) where it beat the parent's by anchor_margin, else the parent's")
+    anchor_margin: float = Field(0.05, ge=0, le=2)
+    pn_imitation: float = Field(0.0, ge=0, le=100, description="weight of the PN decoder's "
+                                "imitation of the anchor (Dice + BCE); 0: off")
+    pn_anchor: float = Field(1.0, ge=0, le=100, description="weight of the MSE holding the "
+                             "PN's map near the parent's")
     decision: Literal["an", "pn", "critic"] = Field(
         "an", description="the new policy's default decision (an: the paper's actor)")
     seed: int = Field(0, ge=0, le=INT32_MAX)

@@ -39,6 +39,7 @@ from torch import nn
 
 from flatcell.learning.critic import CriticConfig, CriticEnsemble
 from flatcell.learning.data import flip_images, flip_points
+from flatcell.learning.losses import proposal_loss
 from flatcell.learning.networks import ActionNet, ProposalNet
 from flatcell.learning.rl_data import Tuples
 
@@ -59,6 +60,14 @@ class RLConfig:
     alpha: float = 1.0  # TD3+BC's α: the weight of the normalised Q against the imitation term
     spacing_unit: float = 0.075  # one candidate spacing in the networks' coordinates (12/160)
     pn_anchor: float = 1.0
+    # The actor's imitation target (rl_data.with_anchors): the parent's pair, or the best pair
+    # tried from the state when it beat the parent's by ``anchor_margin`` of reward.
+    anchor: str = "best"
+    anchor_margin: float = 0.05
+    # The PN decoder also learns the anchor as imitation learning taught it (Dice + BCE on
+    # discs of ``grasp_radius`` network px at the anchor's points), with this weight; 0: off.
+    pn_imitation: float = 0.0
+    grasp_radius: int = 2
     critic_pool: str = "all"  # what the critic fits during joint training: all | exploitation
     val_fraction: float = 0.1
     augment: bool = True
@@ -112,8 +121,9 @@ def _flip(b: dict[str, torch.Tensor], gen: torch.Generator) -> dict[str, torch.T
     out = dict(b)
     for k in ("seg", "candidates", "mask", "grasp"):
         out[k] = flip_images(b[k], h, v)
-    for k in ("action", "policy_action"):
-        out[k] = flip_points(b[k], h, v)
+    for k in ("action", "policy_action", "anchor"):
+        if k in b:
+            out[k] = flip_points(b[k], h, v)
     return out
 
 
@@ -149,20 +159,36 @@ def critic_step(critic: CriticEnsemble, opt: torch.optim.Optimizer,
             "batch_reward": float(b["reward"].mean())}
 
 
+def anchor_discs(anchor: torch.Tensor, size: int, radius: int) -> torch.Tensor:
+    """(B, 1, S, S) {0, 1}: a disc at each of the anchor's two points, as the PN's targets
+    (`flatcell.vision.maps.grasp_map`, here on the batch's flipped points)."""
+    px = torch.round(anchor.view(-1, 2, 2) * size - 0.5)  # network pixels (Crop.to_net)
+    grid = torch.arange(size, dtype=anchor.dtype, device=anchor.device)
+    dx = grid.view(1, 1, 1, size) - px[..., 0].view(-1, 2, 1, 1)
+    dy = grid.view(1, 1, size, 1) - px[..., 1].view(-1, 2, 1, 1)
+    return ((dx ** 2 + dy ** 2) <= radius ** 2).any(1, keepdim=True).to(anchor.dtype)
+
+
 def actor_loss(pn: ProposalNet, an: ActionNet, critic: CriticEnsemble,
                b: dict[str, torch.Tensor], cfg: RLConfig) -> tuple[torch.Tensor, dict[str, float]]:
-    """TD3+BC: imitation (in candidate spacings²) − α · Q(S, AN(S)) / mean|Q|, plus the PN's
-    anchor to the parent's map."""
+    """TD3+BC: imitation of the anchor (in candidate spacings²) − α · Q(S, AN(S)) / mean|Q|,
+    plus the PN's terms: its map held near the parent's, and the anchor's discs learnt."""
     grasp = pn(b["seg"], b["candidates"]) if cfg.pn_lr > 0 else b["grasp"]
     a = an(b["seg"], grasp, b["mask"])
     q = critic.pessimistic(b["seg"], b["grasp"], b["mask"], a)
     lam = cfg.alpha / q.abs().mean().detach().clamp_min(1e-3)
-    imitation = ((a - b["policy_action"]) ** 2).sum(1).mean() / cfg.spacing_unit ** 2
+    target = b.get("anchor", b["policy_action"])
+    imitation = ((a - target) ** 2).sum(1).mean() / cfg.spacing_unit ** 2
     loss = imitation - lam * q.mean()
     anchor = F.mse_loss(grasp, b["grasp"]) if cfg.pn_lr > 0 else torch.zeros(())
-    loss = loss + cfg.pn_anchor * anchor
+    pn_il = torch.zeros(())
+    if cfg.pn_lr > 0 and cfg.pn_imitation > 0:
+        discs = anchor_discs(target, grasp.shape[-1], cfg.grasp_radius)
+        pn_il = proposal_loss(grasp.clamp(1e-6, 1 - 1e-6), discs)
+    loss = loss + cfg.pn_anchor * anchor + cfg.pn_imitation * pn_il
     return loss, {"actor_loss": float(loss.detach()), "imitation": float(imitation.detach()),
-                  "q_actor": float(q.detach().mean()), "pn_anchor": float(anchor.detach())}
+                  "q_actor": float(q.detach().mean()), "pn_anchor": float(anchor.detach()),
+                  "pn_imitation": float(pn_il.detach())}
 
 
 def actor_parameters(pn: ProposalNet, an: ActionNet, cfg: RLConfig) -> list[dict]:
@@ -172,10 +198,29 @@ def actor_parameters(pn: ProposalNet, an: ActionNet, cfg: RLConfig) -> list[dict
     return groups
 
 
+def within_state(q: np.ndarray, r: np.ndarray, state_ids: np.ndarray) -> dict[str, float]:
+    """How well Q ranks the actions of one state (what a decision among pairs needs), over
+    the states tried with several actions: the mean rank correlation of Q with R, and the
+    mean reward given up by taking Q's best action instead of the best tried (regret)."""
+    rhos, regrets = [], []
+    for sid in np.unique(state_ids):
+        idx = np.nonzero(state_ids == sid)[0]
+        if len(idx) < 2:
+            continue
+        regrets.append(float(r[idx].max() - r[idx[np.argmax(q[idx])]]))
+        rho = spearman(q[idx], r[idx])
+        if np.isfinite(rho):
+            rhos.append(rho)
+    nan = float("nan")
+    return {"val_within_spearman": float(np.mean(rhos)) if rhos else nan,
+            "val_regret": float(np.mean(regrets)) if regrets else nan}
+
+
 @torch.no_grad()
 def evaluate_critic(critic: CriticEnsemble, val: Tuples, device: str = "cpu",
                     batch: int = 128) -> dict[str, float]:
-    """Held-out MSE of the ensemble's mean and its rank correlation with the observed R."""
+    """Held-out MSE of the ensemble's mean, its rank correlation with the observed R, and
+    its ranking within states (`within_state`)."""
     if len(val) == 0:
         return {"val_mse": float("nan"), "val_spearman": float("nan")}
     critic.eval()
@@ -184,7 +229,8 @@ def evaluate_critic(critic: CriticEnsemble, val: Tuples, device: str = "cpu",
                           t["mask"][i:i + batch], t["action"][i:i + batch]).mean(0)
                    for i in range(0, len(val), batch)]).cpu().numpy()
     return {"val_mse": float(np.mean((q - val.reward) ** 2)),
-            "val_spearman": spearman(q, val.reward)}
+            "val_spearman": spearman(q, val.reward),
+            **within_state(q, val.reward, val.state_ids)}
 
 
 @dataclass
@@ -287,6 +333,8 @@ def run_round(pn: ProposalNet, an: ActionNet, critic: CriticEnsemble | None, dat
         "pretrain_val_spearman": finite(pre_val.get("val_spearman")),
         "val_spearman": finite(joint_val.get("val_spearman")),
         "val_mse": finite(joint_val.get("val_mse")),
+        "val_within_spearman": finite(joint_val.get("val_within_spearman")),
+        "val_regret": finite(joint_val.get("val_regret")),
         "train_tuples": len(data), "val_tuples": len(val),
         "pretrain_iterations": len(curves.get("critic", {}).get("critic_loss", []))
         - len(curves.get("actor", {}).get("actor_loss", [])),

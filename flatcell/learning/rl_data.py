@@ -12,7 +12,9 @@ Each executed operation is one tuple (S, a, R):
 Steps that did not execute (the arms refused an unreachable pair, the simulation went
 unstable) have no after-image and no reward: the cloth's response to that pair was never
 observed, so they are left out and counted (`DatasetStats.skipped`). A step is an exploration
-step when noise was drawn for it (its trial ran with σ > 0), else an exploitation step.
+step when noise was drawn for it (its trial ran with σ > 0), else an exploitation step. A
+step's branches (other pairs tried from its state and undone, `worker.branches`) are
+exploration tuples of the same state: they share its S and its ``state_ids`` entry.
 """
 
 from __future__ import annotations
@@ -25,8 +27,9 @@ import torch
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from flatcell.cell import SUCCESS_COVERAGE
 from flatcell.config import Settings
-from flatcell.db.models import Step, Trial
+from flatcell.db.models import Step, StepBranch, Trial
 from flatcell.images import read_png
 from flatcell.jobs.service import collect_jobs
 from flatcell.learning.data import crop_for, preprocess
@@ -44,7 +47,10 @@ class Tuples:
     reward: np.ndarray  # (N,)
     explored: np.ndarray  # (N,) bool
     trial_ids: np.ndarray  # (N,)
+    state_ids: np.ndarray  # (N,) the step whose before-state it is: its branches share it
+    coverage_after: np.ndarray  # (N,)
     grasp: np.ndarray | None = None  # (N, 1, S, S) I_grasp* of the PN it is seen through
+    anchor: np.ndarray | None = None  # (N, 4) the actor's imitation target (`with_anchors`)
 
     def __len__(self) -> int:
         return len(self.reward)
@@ -52,14 +58,18 @@ class Tuples:
     def subset(self, idx: np.ndarray) -> Tuples:
         return Tuples(self.seg[idx], self.candidates[idx], self.mask[idx], self.action[idx],
                       self.policy_action[idx], self.reward[idx], self.explored[idx],
-                      self.trial_ids[idx], None if self.grasp is None else self.grasp[idx])
+                      self.trial_ids[idx], self.state_ids[idx], self.coverage_after[idx],
+                      None if self.grasp is None else self.grasp[idx],
+                      None if self.anchor is None else self.anchor[idx])
 
     def tensors(self, device: str = "cpu") -> dict[str, torch.Tensor]:
         names = ["seg", "candidates", "mask", "action", "policy_action", "reward"]
         out = {k: torch.from_numpy(np.ascontiguousarray(getattr(self, k))).to(device)
                for k in names}
-        if self.grasp is not None:
-            out["grasp"] = torch.from_numpy(self.grasp).to(device)
+        for k in ("grasp", "anchor"):
+            v = getattr(self, k)
+            if v is not None:
+                out[k] = torch.from_numpy(np.ascontiguousarray(v)).to(device)
         return out
 
 
@@ -69,6 +79,7 @@ class DatasetStats:
     tuples: int
     explored: int
     exploited: int
+    branched: int  # exploration tuples that are branches of a stored step (worker.branches)
     mean_reward: float
     mean_reward_explored: float | None
     mean_reward_exploited: float | None
@@ -87,7 +98,20 @@ def stored_steps(session: Session, job_ids: list[int]) -> list[tuple[Step, int]]
     return [(step, tid) for step, tid in rows]
 
 
-def _skip_reason(step: Step) -> str | None:
+def stored_branches(session: Session, job_ids: list[int]) -> dict[tuple[int, int],
+                                                                   list[StepBranch]]:
+    """The branches of these jobs' steps, by (trial id, step index)."""
+    rows = session.scalars(
+        select(StepBranch).join(Trial, StepBranch.trial_id == Trial.id)
+        .where(Trial.job_id.in_(job_ids)).order_by(StepBranch.trial_id, StepBranch.step_index,
+                                                   StepBranch.branch))
+    out: dict[tuple[int, int], list[StepBranch]] = {}
+    for b in rows:
+        out.setdefault((b.trial_id, b.step_index), []).append(b)
+    return out
+
+
+def _skip_reason(step: Step | StepBranch) -> str | None:
     if step.status == "ok" and step.reward is not None and step.after_sha is not None:
         return None
     return step.stop_reason or ("unstable" if step.error else "not executed")
@@ -97,8 +121,19 @@ def build_tuples(session: Session, store: Store, settings: Settings, job_ids: li
                  image_size: int, crop_side: int | None) -> tuple[Tuples, DatasetStats]:
     """The tuples of these collect jobs' executed steps, and their statistics."""
     collect_jobs(session, job_ids)
-    segs, cands, masks, acts, pacts, rewards, explored, tids = [], [], [], [], [], [], [], []
+    segs: list[np.ndarray] = []
+    cands: list[np.ndarray] = []
+    masks: list[np.ndarray] = []
+    acts: list[np.ndarray] = []
+    pacts: list[np.ndarray] = []
+    rewards: list[float] = []
+    explored: list[bool] = []
+    tids: list[int] = []
+    sids: list[int] = []
+    covs: list[float] = []
     skipped: Counter[str] = Counter()
+    branches = stored_branches(session, job_ids)
+    n_branched = 0
     for step, trial_id in stored_steps(session, job_ids):
         reason = _skip_reason(step)
         if reason is not None:
@@ -113,25 +148,40 @@ def build_tuples(session: Session, store: Store, settings: Settings, job_ids: li
         grey, m, c = preprocess(seg.seg, seg.mask, seen.candidates.all, crop)
         executed = np.asarray(step.action_px, dtype=float).reshape(2, 2)
         noise = np.zeros(4) if step.noise_px is None else np.asarray(step.noise_px, dtype=float)
-        chosen = executed - noise.reshape(2, 2)
-        segs.append(grey)
-        masks.append(m)
-        cands.append(c)
-        acts.append(crop.to_unit(executed).ravel())
-        pacts.append(crop.to_unit(chosen).ravel())
-        rewards.append(float(step.reward))  # type: ignore[arg-type]  # checked by _skip_reason
-        explored.append(step.noise_px is not None)
-        tids.append(trial_id)
+        chosen = crop.to_unit(executed - noise.reshape(2, 2)).ravel()
+        tried = [(executed, float(step.reward),  # type: ignore[arg-type]  # see _skip_reason
+                  float(step.coverage_after), step.noise_px is not None)]  # type: ignore[arg-type]
+        for b in branches.get((trial_id, step.index), []):
+            why = _skip_reason(b)
+            if why is not None:
+                skipped[f"branch {why}"] += 1
+                continue
+            tried.append((np.asarray(b.action_px, dtype=float).reshape(2, 2),
+                          float(b.reward), float(b.coverage_after), True))  # type: ignore[arg-type]
+            n_branched += 1
+        for action, gain, cov, noisy in tried:
+            segs.append(grey)
+            masks.append(m)
+            cands.append(c)
+            acts.append(crop.to_unit(action).ravel())
+            pacts.append(chosen)
+            rewards.append(gain)
+            covs.append(cov)
+            explored.append(noisy)
+            tids.append(trial_id)
+            sids.append(step.id)
     stack = lambda xs: np.stack(xs)[:, None].astype(np.float32)  # noqa: E731
     if not rewards:
         raise ValueError(f"the collect jobs {job_ids} hold no executed steps yet")
     r = np.array(rewards, dtype=np.float32)
     e = np.array(explored, dtype=bool)
     data = Tuples(stack(segs), stack(cands), stack(masks), np.array(acts, dtype=np.float32),
-                  np.array(pacts, dtype=np.float32), r, e, np.array(tids))
+                  np.array(pacts, dtype=np.float32), r, e, np.array(tids), np.array(sids),
+                  np.array(covs, dtype=np.float32))
     mean = lambda x: round(float(x.mean()), 4) if len(x) else None  # noqa: E731
     stats = DatasetStats(jobs=list(job_ids), tuples=len(r), explored=int(e.sum()),
-                         exploited=int((~e).sum()), mean_reward=round(float(r.mean()), 4),
+                         exploited=int((~e).sum()), branched=n_branched,
+                         mean_reward=round(float(r.mean()), 4),
                          mean_reward_explored=mean(r[e]), mean_reward_exploited=mean(r[~e]),
                          share_explored=round(float(e.mean()), 4), skipped=dict(skipped))
     return data, stats
@@ -145,3 +195,39 @@ def split_by_trial(data: Tuples, val_fraction: float, seed: int) -> tuple[Tuples
     held = set(rng.choice(trials, size=n, replace=False).tolist())
     is_val = np.array([t in held for t in data.trial_ids], dtype=bool)
     return data.subset(np.nonzero(~is_val)[0]), data.subset(np.nonzero(is_val)[0])
+
+
+def with_anchors(data: Tuples, how: str, margin: float) -> Tuples:
+    """Each tuple's imitation target for the actor. ``parent``: the pair the parent policy
+    chose in that state (what it was taught, as it does it). ``best``: where the parent's own
+    pair did not flatten the cloth (coverage after < 95%), the pair with the highest reward
+    among those tried from that state (the step and its branches) if it beat the parent's by
+    at least ``margin``; else the parent's pair (a pull that already succeeded is not
+    "improved" by a branch that covers a little more). A state tried once has only the
+    parent's pair, so ``best`` equals ``parent`` on data without branches."""
+    anchor = data.policy_action.copy()
+    if how == "best":
+        own = ~data.explored
+        for sid in np.unique(data.state_ids):
+            idx = np.nonzero(data.state_ids == sid)[0]
+            mine = idx[own[idx]]
+            if len(idx) < 2 or len(mine) == 0:
+                continue
+            if data.coverage_after[mine].max() >= SUCCESS_COVERAGE:  # it worked already
+                continue
+            top = idx[np.argmax(data.reward[idx])]
+            if data.reward[top] >= data.reward[mine].max() + margin:
+                anchor[idx] = data.action[top]
+    elif how != "parent":
+        raise ValueError(f"unknown anchor {how!r}: parent or best")
+    data.anchor = anchor
+    return data
+
+
+def anchored_share(data: Tuples) -> float:
+    """The share of states whose anchor is not the parent's own pair."""
+    if data.anchor is None or not len(data):
+        return 0.0
+    moved = np.abs(data.anchor - data.policy_action).sum(1) > 1e-6
+    states = np.unique(data.state_ids)
+    return float(len(np.unique(data.state_ids[moved])) / len(states))

@@ -172,6 +172,17 @@ class LearnedPolicy(Policy):
             self.device)).cpu().numpy()
         return pairs[int(np.argmax(q))], q, pairs
 
+    def candidate_pairs(self, seen: Perception, k: int) -> list[np.ndarray]:
+        """The pairs the critic's decision chooses among, the AN's and the PN map's first, then
+        the map's best, without repeats: what collect branches try (`worker.branches`)."""
+        pred = self.predict(seen)
+        out: list[np.ndarray] = []
+        for p in [self._snapped(seen, pred), self._pn_pair(seen, pred),
+                  *self._top_pairs(seen, pred, k)]:
+            if not any(np.array_equal(p, q) for q in out):
+                out.append(p)
+        return out
+
     def _snapped(self, seen: Perception, pred: Prediction) -> np.ndarray:
         assert pred.action_px is not None
         a = pred.action_px.copy()

@@ -12,9 +12,11 @@ from flatcell.learning.rl import (
     RLConfig,
     actor_loss,
     actor_parameters,
+    anchor_discs,
     fill_grasp,
     run_round,
     spearman,
+    within_state,
 )
 from flatcell.learning.rl_data import Tuples, split_by_trial
 
@@ -94,7 +96,8 @@ def tuples(n: int, seed: int = 0) -> Tuples:
                   candidates=(rng.random((n, 1, SIZE, SIZE)) > 0.9).astype(np.float32),
                   mask=mask, action=action, policy_action=action.copy(),
                   reward=(-np.abs(action - 0.5).sum(1)).astype(np.float32), explored=explored,
-                  trial_ids=np.arange(n) // 2)
+                  trial_ids=np.arange(n) // 2, state_ids=np.arange(n),
+                  coverage_after=np.full(n, 0.9, np.float32))
 
 
 def nets() -> tuple[ProposalNet, ActionNet]:
@@ -129,7 +132,43 @@ def test_one_joint_step_raises_the_critics_value_of_the_actors_action() -> None:
     assert any(p.grad is not None for p in pn.decoder_parameters())
     opt.step()
     assert q_of_actor() > before
-    assert set(metrics) == {"actor_loss", "imitation", "q_actor", "pn_anchor"}
+    assert set(metrics) == {"actor_loss", "imitation", "q_actor", "pn_anchor", "pn_imitation"}
+
+
+def test_the_pn_decoder_learns_the_anchors_discs() -> None:
+    pn, an = nets()
+    data = fill_grasp(pn, tuples(16))
+    data.anchor = np.tile(np.array([0.25, 0.5, 0.75, 0.5], np.float32), (16, 1))
+    b = data.tensors()
+    discs = anchor_discs(b["anchor"], SIZE, radius=2)
+    assert discs.shape == (16, 1, SIZE, SIZE)
+    # Two discs of radius 2 (13 px each) centred on the points' network pixels.
+    assert float(discs[0].sum()) == 26 and float(discs[0, 0, 7, 3]) == 1.0
+    cfg = RLConfig(critic=SMALL, pn_lr=1e-2, pn_imitation=1.0, pn_anchor=0.0, actor_lr=0.0)
+    critic = CriticEnsemble(SMALL).eval()
+    for p in pn.parameters():
+        p.requires_grad_(False)
+    for p in pn.decoder_parameters():
+        p.requires_grad_(True)
+    opt = torch.optim.Adam(actor_parameters(pn, an, cfg))
+    losses = []
+    for _ in range(5):
+        loss, metrics = actor_loss(pn, an, critic, b, cfg)
+        losses.append(metrics["pn_imitation"])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert losses[-1] < losses[0]
+
+
+def test_within_state_ranking_and_regret() -> None:
+    r = np.array([0.1, 0.5, 0.9, 0.2, 0.4, 0.0])
+    states = np.array([1, 1, 1, 2, 2, 3])  # state 3 was tried once: it does not count
+    good = within_state(r.copy(), r, states)
+    assert good == {"val_within_spearman": 1.0, "val_regret": 0.0}
+    bad = within_state(-r, r, states)
+    assert bad["val_within_spearman"] == -1.0
+    assert bad["val_regret"] == pytest.approx(((0.9 - 0.1) + (0.4 - 0.2)) / 2)
 
 
 def test_a_round_logs_its_curves_and_leaves_its_inputs_alone() -> None:
