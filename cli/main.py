@@ -711,6 +711,8 @@ def ship(
     avoid_repeats: Annotated[bool,
                              typer.Option(help="never repeat a pull that did nothing")] = True,
     tta: Annotated[bool, typer.Option(help="average over the image's flips")] = False,
+    parent: Annotated[str | None, typer.Option(
+        help="RL policies: the parent's shipped name (e.g. learned/rl@1)")] = None,
 ) -> None:
     """Pack a trained policy for the repository: half-precision weights, settings, curves."""
     from flatcell.policies.shipped import pack
@@ -720,7 +722,7 @@ def ship(
     with _session() as s:
         size = pack(s, get_settings().data_dir, policy, out,
                     options={"decision": decision, "avoid_repeats": avoid_repeats, "tta": tta,
-                             "top_k": top_k})
+                             "top_k": top_k}, parent=parent)
     err.print(f"{policy} → {out} ({size / 2**20:.1f} MiB)")
 
 

@@ -37,7 +37,8 @@ PRETRAIN_EPOCHS = 30  # round 1's critic pre-training when the job leaves it to 
 
 
 def rl_config(p: dict, *, pretrain_epochs: int, image_size: int) -> RLConfig:
-    return RLConfig(critic=CriticConfig(image_size=image_size, members=p["critics"]),
+    return RLConfig(critic=CriticConfig(image_size=image_size, members=p["critics"],
+                                        action_maps=p.get("critic_action_maps", False)),
                     pretrain_epochs=pretrain_epochs, joint_epochs=p["joint_epochs"],
                     critic_lr=p["critic_lr"], joint_critic_lr=p["joint_critic_lr"],
                     actor_lr=p["actor_lr"], pn_lr=p["pn_lr"], batch=p["batch"],
@@ -67,6 +68,8 @@ def run_rl(ctx: JobContext, job: Job) -> dict:
         blob = checkpoint_blob(parent_ckpt)
         pn, an, train_cfg, _ = load_checkpoint(blob)
         critic = load_critic(blob)
+        if critic is not None and critic.cfg.action_maps != p.get("critic_action_maps", False):
+            critic = None  # a critic of another kind: this round trains its own
         pretrain = p["pretrain_epochs"]
         if pretrain is None:
             pretrain = 0 if critic is not None else PRETRAIN_EPOCHS

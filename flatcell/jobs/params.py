@@ -279,6 +279,9 @@ class RLParams(_Params):
     pn_lr: float = Field(1e-5, ge=0, le=1, description="the PN decoder's rate; 0 freezes it")
     batch: int = Field(32, ge=2, le=1024)
     critics: int = Field(2, ge=1, le=8, description="critic ensemble members (minimum taken)")
+    critic_action_maps: bool = Field(False, description="beyond the paper: the critic also "
+                                     "sees the action drawn into the image; a parent critic "
+                                     "of the other kind is not continued")
     anchor: Literal["best", "parent"] = Field(
         "best", description="the actor's imitation target: the best pair tried from the state "
         "(collect branches) where it beat the parent's by anchor_margin, else the parent's")

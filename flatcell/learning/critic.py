@@ -29,6 +29,11 @@ class CriticConfig:
     widths: tuple[int, ...] = (16, 32, 64, 128)
     fusion: Fusion = "gating"
     members: int = 2
+    # Beyond the paper: also draw the action into the image, a soft disc at each point as two
+    # more input channels of the trunk, so the convolutions see *where* the pads press (the
+    # 4-vector alone must be related to the image through the fully connected layers). The
+    # discs are differentiable in the action, so the actor's gradient still flows.
+    action_maps: bool = False
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -38,11 +43,23 @@ class CriticConfig:
         return cls(**{**d, "widths": tuple(d["widths"])})
 
 
+def action_blobs(action: torch.Tensor, size: int, sigma_px: float = 2.0) -> torch.Tensor:
+    """(B, 4) normalised actions → (B, 2, S, S): a Gaussian bump at the left and the right
+    point, in network pixels (`Crop.to_net` of the points)."""
+    px = action.view(-1, 2, 2) * size - 0.5
+    grid = torch.arange(size, dtype=action.dtype, device=action.device)
+    dx = grid.view(1, 1, 1, size) - px[..., 0].view(-1, 2, 1, 1)
+    dy = grid.view(1, 1, size, 1) - px[..., 1].view(-1, 2, 1, 1)
+    return torch.exp(-(dx ** 2 + dy ** 2) / (2 * sigma_px ** 2))
+
+
 class Critic(nn.Module):
     def __init__(self, image_size: int = 64, widths: tuple[int, ...] = (16, 32, 64, 128),
-                 fusion: Fusion = "gating") -> None:
+                 fusion: Fusion = "gating", action_maps: bool = False) -> None:
         super().__init__()
-        self.trunk = MaskFusedTrunk(in_channels=2, widths=widths, fusion=fusion)
+        self.image_size, self.action_maps = image_size, action_maps
+        self.trunk = MaskFusedTrunk(in_channels=4 if action_maps else 2, widths=widths,
+                                    fusion=fusion)
         side = image_size // 2 ** len(widths)
         self.state = nn.Sequential(nn.Flatten(), nn.Linear(widths[-1] * side * side, 128),
                                    nn.ReLU(inplace=True))
@@ -50,8 +67,13 @@ class Critic(nn.Module):
         self.head = nn.Sequential(nn.Linear(256, 128), nn.ReLU(inplace=True), nn.Linear(128, 64),
                                   nn.ReLU(inplace=True), nn.Linear(64, 1))
 
-    def features(self, seg: torch.Tensor, grasp: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """(B, 1, H, W) each → (B, 128): the state's part, computed once for many actions."""
+    def features(self, seg: torch.Tensor, grasp: torch.Tensor, mask: torch.Tensor,
+                 action: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, 1, H, W) each → (B, 128): the state's part, computed once for many actions
+        (with ``action_maps`` the action is part of it: give it)."""
+        if self.action_maps:
+            assert action is not None
+            grasp = torch.cat([grasp, action_blobs(action, self.image_size)], dim=1)
         return self.state(self.trunk.features(seg, grasp, mask))
 
     def score(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -60,7 +82,7 @@ class Critic(nn.Module):
 
     def forward(self, seg: torch.Tensor, grasp: torch.Tensor, mask: torch.Tensor,
                 action: torch.Tensor) -> torch.Tensor:
-        return self.score(self.features(seg, grasp, mask), action)
+        return self.score(self.features(seg, grasp, mask, action), action)
 
 
 class CriticEnsemble(nn.Module):
@@ -69,8 +91,8 @@ class CriticEnsemble(nn.Module):
     def __init__(self, cfg: CriticConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        self.members = nn.ModuleList(Critic(cfg.image_size, cfg.widths, cfg.fusion)
-                                     for _ in range(cfg.members))
+        self.members = nn.ModuleList(Critic(cfg.image_size, cfg.widths, cfg.fusion,
+                                            cfg.action_maps) for _ in range(cfg.members))
 
     @property
     def critics(self) -> list[Critic]:
@@ -89,7 +111,12 @@ class CriticEnsemble(nn.Module):
     def rank_actions(self, seg: torch.Tensor, grasp: torch.Tensor, mask: torch.Tensor,
                      actions: torch.Tensor) -> torch.Tensor:
         """One state (1, 1, H, W) each, N candidate actions (N, 4) → (N,) pessimistic Q; the
-        trunk runs once per member, not once per action."""
+        trunk runs once per member, not once per action (with ``action_maps``, once per
+        action: the action is drawn into its input)."""
+        if self.cfg.action_maps:
+            n = len(actions)
+            return self.pessimistic(seg.expand(n, -1, -1, -1), grasp.expand(n, -1, -1, -1),
+                                    mask.expand(n, -1, -1, -1), actions)
         out = []
         for c in self.critics:
             f = c.features(seg, grasp, mask).expand(len(actions), -1)

@@ -62,9 +62,11 @@ def register_shipped(session: Session, data_dir: Path) -> list[str]:
 
 
 def pack(session: Session, data_dir: Path, policy: str, out: Path, *,
-         options: dict[str, Any]) -> int:
+         options: dict[str, Any], parent: str | None = None) -> int:
     """Write learned/NAME@V as a shippable file: half-precision weights, its settings, decision
-    options, summary and curves in one blob. Returns the file's size in bytes."""
+    options, summary and curves in one blob. Returns the file's size in bytes. ``parent``
+    names an RL policy's parent as it ships (a round trained from `learned/r1@1` that ships
+    as `learned/rl@1`); the summary keeps the name it was trained from."""
     row = learned_policy(session, policy)
     if row is None:
         raise InvalidInput(f"unknown policy {policy!r}")
@@ -78,5 +80,7 @@ def pack(session: Session, data_dir: Path, policy: str, out: Path, *,
         curves.setdefault(m.network, {}).setdefault(m.name, []).append(m.value)
     out.parent.mkdir(parents=True, exist_ok=True)
     torch.save({**half, **extra, "config": blob["config"], "policy": options, "curves": curves,
-                "summary": {**(row.summary or {}), "trained_as": policy}}, out)
+                "summary": {**(row.summary or {}), "trained_as": policy,
+                            **({"parent": parent, "trained_parent": (row.summary or {})
+                                .get("parent")} if parent else {})}}, out)
     return out.stat().st_size

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from flatcell.learning.critic import Critic, CriticConfig, CriticEnsemble
+from flatcell.learning.critic import (
+    Critic,
+    CriticConfig,
+    CriticEnsemble,
+    action_blobs,
+    load_critic,
+)
 from flatcell.learning.networks import ActionNet, ProposalNet
 from flatcell.learning.rl import (
     RLConfig,
@@ -51,6 +57,27 @@ def test_shapes() -> None:
                                                       one["grasp"].expand(3, -1, -1, -1),
                                                       one["mask"].expand(3, -1, -1, -1), acts))
     assert full.shape == (3,)
+
+
+def test_a_critic_that_sees_the_action_drawn_into_the_image() -> None:
+    s = states(4)
+    ens = CriticEnsemble(CriticConfig(image_size=SIZE, widths=(8, 16), members=2,
+                                      action_maps=True)).eval()
+    blobs = action_blobs(torch.tensor([[0.25, 0.5, 0.75, 0.5]]), SIZE)
+    assert blobs.shape == (1, 2, SIZE, SIZE)
+    # Each bump peaks at its point's network pixel (0.25 · 16 − 0.5 = 3.5 → between 3 and 4).
+    assert blobs[0, 0, 7:9, 3:5].min() == blobs[0, 0].max()
+    one = {k: v[:1] for k, v in s.items()}
+    acts = torch.rand(5, 4, requires_grad=True)
+    q = ens.rank_actions(one["seg"], one["grasp"], one["mask"], acts.detach())
+    torch.testing.assert_close(q, ens.pessimistic(*(one[k].expand(5, -1, -1, -1) for k in
+                                                    ("seg", "grasp", "mask")), acts.detach()))
+    # The actor's gradient reaches the action through the drawn discs too.
+    ens.pessimistic(s["seg"][:1].expand(5, -1, -1, -1), s["grasp"][:1].expand(5, -1, -1, -1),
+                    s["mask"][:1].expand(5, -1, -1, -1), acts).sum().backward()
+    assert acts.grad is not None and bool((acts.grad != 0).all())
+    assert load_critic({"critic": ens.state_dict(), "critic_config": ens.cfg.as_dict()}) \
+        .cfg.action_maps
 
 
 def test_q_learns_a_reward_of_the_action() -> None:
