@@ -17,7 +17,8 @@ from flatcell.db.session import Database
 pytestmark = pytest.mark.timeout(600)
 ROUND = ["rl", "round", "--parent", "learned/il@1", "--explore-trials", "2",
          "--exploit-trials", "2", "--max-ops", "1", "--pretrain-epochs", "1",
-         "--joint-epochs", "1", "--name", "r", "--json"]
+         "--joint-epochs", "1", "--name", "r", "--branches", "1", "--pn-imitation", "1",
+         "--json"]
 
 
 def flatcell(settings: Settings, *args: str) -> subprocess.CompletedProcess[str]:
@@ -36,11 +37,14 @@ def test_a_round_in_one_command_then_resumed(settings: Settings, db: Database) -
     out = json.loads(first.stdout)
     assert out["policy"] == "learned/r@1" and out["dataset"]["tuples"] >= 4
     assert out["dataset"]["explored"] >= 2 and out["dataset"]["exploited"] >= 2
+    # Every collected state was also tried with one branch, exploration and exploitation alike.
+    assert out["dataset"]["branched"] >= 4 and 0.0 <= out["anchored_states"] <= 1.0
     with db.session() as s:
         kinds = {j.kind: j.status.value for j in s.scalars(select(Job))}
         row = s.scalar(select(PolicyVersion).where(PolicyVersion.name == "r"))
     assert kinds == {"collect": "succeeded", "rl": "succeeded"}
     assert row is not None and row.config["parent"] == "learned/il@1"
+    assert row.config["rl"]["anchor"] == "best" and row.config["rl"]["pn_imitation"] == 1.0
     # The same command again finds its jobs by their keys: nothing new is collected or trained.
     again = flatcell(settings, *ROUND)
     assert again.returncode == 0, again.stderr

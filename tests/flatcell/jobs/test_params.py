@@ -43,6 +43,7 @@ def test_defaults_are_filled_in() -> None:
         "seed_start": 0, "fault": None}
     collect = validate_params("collect", {"policy": "wrinkle", "trials": 3})
     assert (collect["sigma_px"], collect["explore_fraction"], collect["max_ops"]) == (6.0, 0.5, 10)
+    assert (collect["branches"], collect["branch_sigma_px"], collect["branch_top"]) == (0, 12.0, 0)
     assert validate_params("evaluate", {"policies": ["random", "wrinkle"]}) == {
         "policies": ["random", "wrinkle"], "fabrics": ["I"], "tier": "buckles",
         "seed_list": "table2", "seeds": None, "max_ops": 10}
@@ -87,6 +88,9 @@ def test_json_scalars_from_the_cli_are_taken_as_typed() -> None:
                                                             "kind": "inf"}},
      "fault.kind", "'nan'"),
     ("collect", {"policy": "random", "trials": 1, "sigma_px": float("nan")}, "sigma_px", "64"),
+    ("collect", {"policy": "random", "trials": 1, "branches": 9}, "branches", "8"),
+    ("collect", {"policy": "random", "trials": 1, "branches": 2, "branch_top": 3}, "params",
+     "branch_top (3) is more than branches (2)"),
     ("evaluate", {"policies": []}, "policies", "at least 1 item"),
     ("evaluate", {"policies": ["random"], "fabrics": []}, "fabrics", "at least 1 item"),
     ("evaluate", {"policies": ["random", "random"]}, "policies", "a policy is listed twice"),

@@ -32,6 +32,9 @@ def test_bootstrap_registers_the_shipped_policy_once(settings: Settings, db: Dat
         # The RL rounds carry their parent and their critic, and their curves per iteration.
         rl2 = learned_policy(s, "learned/rl@2")
         assert rl2 is not None and rl2.config["parent"] == "learned/rl@1"
+        # Shipped under the names bootstrap gives them, whatever they were trained as.
+        assert rl2.summary["trained_parent"] != "learned/rl@1"
+        assert rl2.config["policy"]["decision"] == "critic"
         assert rl2.config["critic"] is True and rl2.summary["dataset"]["tuples"] > 0
         assert set(s.scalars(select(TrainingMetric.network).where(
             TrainingMetric.policy_id == rl2.id))) == {"critic", "actor", "critic_val"}
