@@ -15,7 +15,7 @@ from flatcell.db.session import Database
 
 TABLES = {"fabric_types", "annotators", "api_keys", "images", "candidates", "annotations",
           "jobs", "job_runs", "workers", "trials", "steps", "seed_lists", "evaluation_rows",
-          "policy_versions", "training_metrics", "label_executions"}
+          "policy_versions", "training_metrics", "label_executions", "step_branches"}
 
 
 def tables(url: str) -> set[str]:
