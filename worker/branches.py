@@ -28,6 +28,7 @@ from flatcell.errors import InvalidInput
 from flatcell.images import encode_png
 from flatcell.perception import Perception
 from flatcell.storage import Store
+from flatcell.vision.candidates import nearest
 
 BRANCH_STREAM = 1000  # keys the branches' draws apart from the step's own (Episode's rng)
 
@@ -47,16 +48,15 @@ def try_branches(cell: Cell, store: Store, see, *, trial_id: int, seed: int, tri
     rows: list[StepBranch] = []
     rng = np.random.default_rng([seed, trial_index, step, BRANCH_STREAM])
     own = action.as_array()
-    taken = {tuple(np.round(own).astype(int))}
+    taken = {_key(own)}
     pairs: list[np.ndarray] = []
     for p in proposals:
-        key = tuple(np.round(p).astype(int))
-        if len(pairs) < count and key not in taken:
-            taken.add(key)
+        if len(pairs) < count and _key(p) not in taken:
+            taken.add(_key(p))
             pairs.append(np.asarray(p, dtype=float))
     pairs += _distinct_pairs(rng, own, seen, count - len(pairs), sigma_px, lim, taken)
-    try:
-        for b, pair in enumerate(pairs, start=1):
+    for b, pair in enumerate(pairs, start=1):
+        try:
             noise = pair - own
             alt = Action.from_array(pair)
             with contextlib.suppress(OffTable):
@@ -74,14 +74,13 @@ def try_branches(cell: Cell, store: Store, see, *, trial_id: int, seed: int, tri
                 row.coverage_after = after_seen.coverage
                 row.reward = reward(seen.coverage, after_seen.coverage)
             rows.append(row)
+        finally:
             cell.restore(state)
-    finally:
-        cell.restore(state)
     return rows
 
 
-def _snap(points: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return points[np.argmin(((points - p) ** 2).sum(1))].astype(float)
+def _key(pair: np.ndarray) -> tuple[int, ...]:
+    return tuple(np.round(pair).astype(int))
 
 
 def _distinct_pairs(rng: np.random.Generator, own: np.ndarray, seen: Perception, count: int,
@@ -95,9 +94,8 @@ def _distinct_pairs(rng: np.random.Generator, own: np.ndarray, seen: Perception,
         if len(out) == count or not len(left) or not len(right):
             break
         p = np.clip(own + rng.normal(0.0, sigma_px, size=4), 0.0, lim)
-        pair = np.concatenate([_snap(left, p[:2]), _snap(right, p[2:])])
-        key = tuple(np.round(pair).astype(int))
-        if key not in seen_pairs:
-            seen_pairs.add(key)
+        pair = np.concatenate([nearest(left, p[:2]), nearest(right, p[2:])]).astype(float)
+        if _key(pair) not in seen_pairs:
+            seen_pairs.add(_key(pair))
             out.append(pair)
     return out

@@ -18,6 +18,7 @@ from typing import cast
 import torch
 from torch import nn
 
+from flatcell.learning.data import offsets_to_points
 from flatcell.learning.networks import Fusion, MaskFusedTrunk
 
 
@@ -46,10 +47,7 @@ class CriticConfig:
 def action_blobs(action: torch.Tensor, size: int, sigma_px: float = 2.0) -> torch.Tensor:
     """(B, 4) normalised actions → (B, 2, S, S): a Gaussian bump at the left and the right
     point, in network pixels (`Crop.to_net` of the points)."""
-    px = action.view(-1, 2, 2) * size - 0.5
-    grid = torch.arange(size, dtype=action.dtype, device=action.device)
-    dx = grid.view(1, 1, 1, size) - px[..., 0].view(-1, 2, 1, 1)
-    dy = grid.view(1, 1, size, 1) - px[..., 1].view(-1, 2, 1, 1)
+    dx, dy = offsets_to_points(action, size)
     return torch.exp(-(dx ** 2 + dy ** 2) / (2 * sigma_px ** 2))
 
 

@@ -96,6 +96,20 @@ def split(data: Arrays, val_fraction: float, seed: int) -> tuple[Arrays, Arrays]
     return data.subset(np.nonzero(~is_val)[0]), data.subset(np.nonzero(is_val)[0])
 
 
+def offsets_to_points(points: torch.Tensor, size: int, *, rounded: bool = False
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, 4) normalised pairs → (dx, dy), each (B, 2, S, S): every network pixel's offset
+    from the left and the right point (`Crop.to_net` of the points; ``rounded``: from the
+    pixel each point falls in). What drawing a disc or a bump at each point starts from."""
+    px = points.view(-1, 2, 2) * size - 0.5
+    if rounded:
+        px = torch.round(px)
+    grid = torch.arange(size, dtype=points.dtype, device=points.device)
+    dx = grid.view(1, 1, 1, size) - px[..., 0].view(-1, 2, 1, 1)
+    dy = grid.view(1, 1, size, 1) - px[..., 1].view(-1, 2, 1, 1)
+    return dx, dy
+
+
 def flip_points(points: torch.Tensor, hflip: torch.Tensor, vflip: torch.Tensor) -> torch.Tensor:
     """Actions (B, 4) under per-sample flips. Horizontal: x → 1 − x and left ↔ right (the left
     point stays the left arm's). Vertical: y → 1 − y. Each flip is its own inverse."""

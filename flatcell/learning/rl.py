@@ -38,10 +38,10 @@ import torch.nn.functional as F
 from torch import nn
 
 from flatcell.learning.critic import CriticConfig, CriticEnsemble
-from flatcell.learning.data import flip_images, flip_points
+from flatcell.learning.data import flip_images, flip_points, offsets_to_points
 from flatcell.learning.losses import proposal_loss
 from flatcell.learning.networks import ActionNet, ProposalNet
-from flatcell.learning.rl_data import Tuples
+from flatcell.learning.rl_data import Tuples, state_groups
 
 Curves = dict[str, dict[str, list[float]]]
 Progress = Callable[[str, int, int, dict[str, float]], None]
@@ -162,10 +162,7 @@ def critic_step(critic: CriticEnsemble, opt: torch.optim.Optimizer,
 def anchor_discs(anchor: torch.Tensor, size: int, radius: int) -> torch.Tensor:
     """(B, 1, S, S) {0, 1}: a disc at each of the anchor's two points, as the PN's targets
     (`flatcell.vision.maps.grasp_map`, here on the batch's flipped points)."""
-    px = torch.round(anchor.view(-1, 2, 2) * size - 0.5)  # network pixels (Crop.to_net)
-    grid = torch.arange(size, dtype=anchor.dtype, device=anchor.device)
-    dx = grid.view(1, 1, 1, size) - px[..., 0].view(-1, 2, 1, 1)
-    dy = grid.view(1, 1, size, 1) - px[..., 1].view(-1, 2, 1, 1)
+    dx, dy = offsets_to_points(anchor, size, rounded=True)
     return ((dx ** 2 + dy ** 2) <= radius ** 2).any(1, keepdim=True).to(anchor.dtype)
 
 
@@ -203,8 +200,7 @@ def within_state(q: np.ndarray, r: np.ndarray, state_ids: np.ndarray) -> dict[st
     the states tried with several actions: the mean rank correlation of Q with R, and the
     mean reward given up by taking Q's best action instead of the best tried (regret)."""
     rhos, regrets = [], []
-    for sid in np.unique(state_ids):
-        idx = np.nonzero(state_ids == sid)[0]
+    for idx in state_groups(state_ids):
         if len(idx) < 2:
             continue
         regrets.append(float(r[idx].max() - r[idx[np.argmax(q[idx])]]))

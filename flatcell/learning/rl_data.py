@@ -197,6 +197,14 @@ def split_by_trial(data: Tuples, val_fraction: float, seed: int) -> tuple[Tuples
     return data.subset(np.nonzero(~is_val)[0]), data.subset(np.nonzero(is_val)[0])
 
 
+def state_groups(state_ids: np.ndarray) -> list[np.ndarray]:
+    """The tuples of each state (a step and its branches), as ascending index arrays, states
+    in ascending id order."""
+    order = np.argsort(state_ids, kind="stable")
+    cuts = np.nonzero(np.diff(state_ids[order]))[0] + 1
+    return np.split(order, cuts) if len(order) else []
+
+
 def with_anchors(data: Tuples, how: str, margin: float) -> Tuples:
     """Each tuple's imitation target for the actor. ``parent``: the pair the parent policy
     chose in that state (what it was taught, as it does it). ``best``: where the parent's own
@@ -208,8 +216,7 @@ def with_anchors(data: Tuples, how: str, margin: float) -> Tuples:
     anchor = data.policy_action.copy()
     if how == "best":
         own = ~data.explored
-        for sid in np.unique(data.state_ids):
-            idx = np.nonzero(data.state_ids == sid)[0]
+        for idx in state_groups(data.state_ids):
             mine = idx[own[idx]]
             if len(idx) < 2 or len(mine) == 0:
                 continue

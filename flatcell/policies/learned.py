@@ -38,6 +38,7 @@ from flatcell.learning.data import crop_for, flip_images, flip_points, preproces
 from flatcell.learning.train import checkpoint_blob, load_checkpoint
 from flatcell.perception import Perception
 from flatcell.policies import Policy
+from flatcell.vision.candidates import nearest
 
 Decision = Literal["an", "pn", "critic"]
 TTA_FLIPS = (torch.tensor([False, True, False, True]), torch.tensor([False, False, True, True]))
@@ -49,10 +50,6 @@ class Prediction:
     pn_map: np.ndarray  # I_grasp* at the network's size
     crop: Crop
     state: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None  # seg, grasp, mask
-
-
-def nearest(points: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    return points[int(np.argmin(np.linalg.norm(points - goal, axis=1)))]
 
 
 class LearnedPolicy(Policy):

@@ -38,3 +38,8 @@ def grid_candidates(
     right = xs > center_x + half
     as_points = lambda sel: np.stack([xs[sel], ys[sel]], axis=1).astype(np.int32)  # noqa: E731
     return CandidateSet(left=as_points(left), right=as_points(right), center_x=center_x)
+
+
+def nearest(points: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """The point of ``points`` (N, 2) closest to ``goal`` (2,): snapping to a candidate."""
+    return points[int(np.argmin(np.linalg.norm(points - goal, axis=1)))]
