@@ -96,7 +96,7 @@ def run(quick: bool = False, n: int | None = None) -> dict[str, Any]:
         dist: dict[tuple[str, str], list[float]] = {k: [] for k in policies}
         for seed in seeds:
             obs = cell.reset(seed)
-            seen = perceive(obs.image, full_area_px=cell.full_area_px, spacing_px=SPACING_PX)
+            seen = perceive(obs.image, full_area_px=cell.full_area_px)
             choice = oracle.choose(obs)
             label = choice.action.as_array()
             label_after.append(choice.coverage_after)

@@ -55,7 +55,7 @@ from flatcell.db.models import (
 from flatcell.db.session import Database
 from flatcell.images import read_png
 from flatcell.jobs.service import create_job
-from flatcell.perception import perceive
+from flatcell.perception import PerceptionSettings, perceive
 from flatcell.policies.shipped import register_shipped
 from flatcell.policies.wrinkle import WrinkleBaseline
 from flatcell.storage import Store
@@ -94,7 +94,7 @@ new MutationObserver((records) => {
 def _intended(store: Store, settings: Settings, image: Image) -> tuple[int, int]:
     """The labeller's own pair: the wrinkle baseline's points snapped to the image's candidates."""
     seen = perceive(read_png(store.image_path(image.sha256)), full_area_px=image.full_area_px,
-                    spacing_px=settings.candidate_spacing_px, band_px=settings.center_band_px)
+                    settings=PerceptionSettings.of(settings))
     action = WrinkleBaseline().act(seen, np.random.default_rng(image.id))
     ids = []
     for side, (x, y) in ((Side.left, action.left), (Side.right, action.right)):

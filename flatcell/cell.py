@@ -1,8 +1,9 @@
 """The cell contract: what every simulated or real dual-arm cell is, and what only some can do.
 
-Every cell: ``reset(seed, fabric, tier) → Observation`` (a start: the simulator makes a seeded
-one, a real cell waits for the operator's cloth), ``observe() → Observation`` (the top image,
-its calibration and the flat cloth's area), ``execute(action) → Outcome`` (one press-and-pull).
+Every cell: ``reset(seed, fabric, tier, appearance) → Observation`` (a start: the simulator
+makes a seeded one, a real cell waits for the operator's cloth), ``observe() → Observation``
+(the top image, its calibration, the flat cloth's area and the empty table's model when one
+was captured), ``execute(action) → Outcome`` (one press-and-pull).
 
 Capabilities, checked with ``isinstance`` by whoever needs them (the worker, benches):
 ``Snapshots`` (save and restore the exact state: takeovers resume mid-trial), ``FaultDrills``
@@ -25,6 +26,7 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 import numpy as np
 
 from flatcell.calibration import Calibration
+from flatcell.vision.background import BackgroundModel
 
 if TYPE_CHECKING:
     from flatcell.policies import Policy
@@ -40,6 +42,9 @@ class Observation:
     calibration: Calibration
     full_area_px: int  # the flat cloth's area in this camera's pixels: coverage's denominator
     info: dict[str, Any] = field(default_factory=dict)  # e.g. the sim's geometric coverage
+    # The empty table as this camera sees it, when one was captured (flatcell.vision.background):
+    # perception then segments against it; without one, the paper's white-on-black pipeline.
+    background: BackgroundModel | None = None
 
 
 @dataclass(frozen=True)
@@ -100,7 +105,10 @@ class Cell(ABC):
         """The flat cloth's area in image pixels, measured as observations are."""
 
     @abstractmethod
-    def reset(self, seed: int, fabric: str = "I", tier: str = "buckles") -> Observation: ...
+    def reset(self, seed: int, fabric: str = "I", tier: str = "buckles",
+              appearance: str = "clean") -> Observation:
+        """A start. ``appearance`` names a set of sim/appearance.py (the picture varied with
+        the seed); a cell whose picture cannot be varied accepts only "clean"."""
 
     @abstractmethod
     def observe(self) -> Observation: ...

@@ -1,5 +1,6 @@
 """One trial, against any Cell and Policy: act until 95% coverage or ``max_ops``, one
-transition per operation.
+transition per operation; a picture that perception's confidence check cannot trust
+(flatcell.vision.confidence) ends the trial as ``refused``, with the reason, before any act.
 
 The loop yields transitions (observation, action, outcome, next observation, reward, the
 cell's snapshot after the step); what consumes them decides where they go: the worker writes
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,7 +31,7 @@ from flatcell.cell import (
     reward,
 )
 from flatcell.errors import InvalidInput
-from flatcell.perception import Perception, perceive
+from flatcell.perception import Perception, PerceptionSettings, perceive
 from flatcell.policies import Policy
 
 
@@ -55,14 +56,20 @@ class Transition:
 
 @dataclass(frozen=True)
 class Seeing:
-    """How observations become perceptions: the labelling page's candidate grid."""
+    """How observations become perceptions: perception's settings (the labelling page's
+    candidate grid among them), and whether to segment against the cell's background model
+    when it has one (``background=False``: the paper's white-on-black pipeline always)."""
 
-    spacing_px: int = 12
-    band_px: int = 12
+    settings: PerceptionSettings = field(default_factory=PerceptionSettings)
+    background: bool = True
 
-    def __call__(self, obs: Observation) -> Perception:
-        return perceive(obs.image, full_area_px=obs.full_area_px, spacing_px=self.spacing_px,
-                        band_px=self.band_px)
+    def __call__(self, obs: Observation, last: Perception | None = None) -> Perception:
+        return perceive(obs.image, full_area_px=obs.full_area_px, settings=self.settings,
+                        background=obs.background if self.background else None,
+                        last=None if last is None else last.segmentation)
+
+
+See = Callable[[Observation, Perception | None], Perception]
 
 
 def _nothing(*_: object) -> None:
@@ -74,7 +81,7 @@ class Episode:
     (the policy's and the exploration noise), so a resumed trial draws what it would have."""
 
     def __init__(self, cell: Cell, policy: Policy, *, seed: int, trial_index: int = 0,
-                 max_ops: int = 10, see: Callable[[Observation], Perception] = Seeing(),
+                 max_ops: int = 10, see: See = Seeing(),
                  sigma_px: float = 0.0, fault: tuple[int | None, str] = (None, "nan"),
                  record_fps: float | None = None, check: Callable[[], None] = _nothing,
                  on_decision: Callable[[int, Observation, Perception, Action], None] = _nothing
@@ -86,16 +93,20 @@ class Episode:
         self.seed, self.trial_index, self.max_ops = seed, trial_index, max_ops
         self.sigma_px, self.fault_step, self.record_fps = sigma_px, fault_step, record_fps
         self.check, self.on_decision = check, on_decision
-        self.status = "running"  # then done, or failed (the cell became unstable)
+        self.status = "running"  # then done, failed (the cell became unstable) or refused
+        self.refusal: str | None = None  # why the picture could not be trusted (refused)
 
     def run(self, obs: Observation, *, start: int = 0) -> Iterator[Transition]:
         """Transitions from step ``start`` on, beginning at ``obs``; ``status`` says how it
         ended once the iterator is exhausted."""
         cell = self.cell
-        seen = self.see(obs)
+        seen = self.see(obs, None)
         for k in range(start, self.max_ops):
             if seen.coverage >= SUCCESS_COVERAGE:
                 break
+            if seen.refusal is not None:  # never act on a picture that cannot be trusted
+                self.status, self.refusal = "refused", seen.refusal
+                return
             self.check()
             rng = np.random.default_rng([self.seed, self.trial_index, k])
             action = self.policy.act(seen, rng)
@@ -119,7 +130,7 @@ class Episode:
             after = after_seen = gain = None
             if outcome.ok:
                 after = cell.observe()
-                after_seen = self.see(after)
+                after_seen = self.see(after, seen)
                 gain = reward(seen.coverage, after_seen.coverage)
             unstable = outcome.stop_reason == "unstable"
             snap = cell.snapshot() if isinstance(cell, Snapshots) and not unstable else None

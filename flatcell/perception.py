@@ -1,14 +1,43 @@
-"""What a policy sees: the observation through the vision pipeline (mask, coverage, candidates)."""
+"""What a policy sees: the observation through the vision pipeline (mask, coverage, candidates,
+and whether the picture can be trusted).
+
+One owner for perception's settings (:class:`PerceptionSettings`, from ``FLATCELL_*``): the
+labelling page's ingest, exports, episodes, the suggester and the benches all segment and
+place candidates through :func:`segment_image` and :func:`perceive`, so a changed setting
+changes them all alike.
+
+Segmentation: against the empty table's model when the camera has one
+(``flatcell.vision.background``: any table, any fabric), else the paper's white-on-black
+pipeline (``flatcell.vision.segment``), unchanged.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
-from flatcell.config import default
+from flatcell.config import Settings, default
+from flatcell.vision.background import BackgroundModel, segment_on
 from flatcell.vision.candidates import CandidateSet, grid_candidates
+from flatcell.vision.confidence import Trust
 from flatcell.vision.segment import Segmentation, segment
+
+
+@dataclass(frozen=True)
+class PerceptionSettings:
+    spacing_px: int = default("candidate_spacing_px")
+    band_px: int = default("center_band_px")
+    min_fraction: float = default("min_fabric_fraction")
+    min_contrast: float = default("min_fabric_contrast")
+    trust: Trust = field(default_factory=Trust)
+
+    @classmethod
+    def of(cls, settings: Settings) -> PerceptionSettings:
+        return cls(spacing_px=settings.candidate_spacing_px, band_px=settings.center_band_px,
+                   min_fraction=settings.min_fabric_fraction,
+                   min_contrast=settings.min_fabric_contrast)
 
 
 @dataclass(frozen=True)
@@ -17,13 +46,42 @@ class Perception:
     segmentation: Segmentation
     candidates: CandidateSet
     coverage: float
+    refusal: str | None = None  # why the picture cannot be trusted (flatcell.vision.confidence)
+    method: str = "white-on-black"  # or "background"
+
+    @property
+    def outline(self) -> list[list[list[int]]]:
+        return outline(self.segmentation.mask)
+
+
+def segment_image(image: np.ndarray, settings: PerceptionSettings = PerceptionSettings(), *,
+                  background: BackgroundModel | None = None) -> Segmentation:
+    """The fabric's mask: against the background model if there is one, else white on black.
+    Raises NoFabricError when there is none."""
+    if background is not None:
+        return segment_on(image, background, min_fraction=settings.min_fraction)
+    return segment(image, min_fraction=settings.min_fraction, min_contrast=settings.min_contrast)
 
 
 def perceive(image: np.ndarray, *, full_area_px: float,
-             spacing_px: int = default("candidate_spacing_px"),
-             band_px: int = default("center_band_px")) -> Perception:
-    """The same pipeline for camera images and renders: segment, coverage, candidates."""
-    seg = segment(image)
-    cands = grid_candidates(seg.mask, seg.centroid[0], spacing_px=spacing_px, band_px=band_px)
+             settings: PerceptionSettings = PerceptionSettings(),
+             background: BackgroundModel | None = None,
+             last: Segmentation | None = None) -> Perception:
+    """The same pipeline for camera images and renders: segment, coverage, candidates, and the
+    confidence check (``last``: the previous observation's mask, for the jump check)."""
+    seg = segment_image(image, settings, background=background)
+    cands = grid_candidates(seg.mask, seg.centroid[0], spacing_px=settings.spacing_px,
+                            band_px=settings.band_px)
     return Perception(image=image, segmentation=seg, candidates=cands,
-                      coverage=seg.coverage(full_area_px))
+                      coverage=seg.coverage(full_area_px),
+                      refusal=settings.trust.check(image, seg, full_area_px, last),
+                      method="white-on-black" if background is None else "background")
+
+
+def outline(mask: np.ndarray, *, tolerance_px: float = 1.0) -> list[list[list[int]]]:
+    """The mask's outer boundary as polygons of [x, y] pixels (simplified to ``tolerance_px``):
+    what the labelling page and the trial view draw over the image."""
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_SIMPLE)
+    polys = [cv2.approxPolyDP(c, tolerance_px, True)[:, 0, :] for c in contours]
+    return [p.astype(int).tolist() for p in polys if len(p) >= 3]

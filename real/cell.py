@@ -90,9 +90,13 @@ class RealCell(Cell):
     def full_area_px(self) -> int:
         return self._full_area_px
 
-    def reset(self, seed: int, fabric: str = "I", tier: str = "buckles") -> Observation:
+    def reset(self, seed: int, fabric: str = "I", tier: str = "buckles",
+              appearance: str = "clean") -> Observation:
         """The arms out of view, then what the camera sees: the operator's cloth (laid when
         asked, with an operator link; else whatever lies there)."""
+        if appearance != "clean":
+            raise InvalidInput(f"a real cell shows what its camera sees: appearance "
+                               f"{appearance!r} needs the simulated cell")
         self.arms.clear()  # a new trial: a stop or a fault of the last one is over
         self.arms.go_home()
         if self.operator is not None:

@@ -24,8 +24,10 @@ from flatcell.cell import Action, Cell, CellUnstable, Observation, Outcome
 from flatcell.control import SIDES, PressPull, PressPullConfig, Unreachable
 from flatcell.control.safety import SafeDualArm, SafetyLimits, SafetyStop
 from flatcell.policies import Policy
-from flatcell.vision.segment import segment
+from flatcell.vision.background import BackgroundModel, segment_on
+from flatcell.vision.segment import NoFabricError, segment
 from sim import library
+from sim.appearance import CLEAN, Appearance, draw
 from sim.dual_arm import SimDualArm
 from sim.fabrics import CLOTH_SIDE_M, fabric as get_fabric
 from sim.index import SceneIndex
@@ -70,6 +72,13 @@ class SimCell(Cell):
         self._unstable: str | None = None
         self.library = library  # a folder of settled initial states, filled as seeds are used
         self._model_ready = False
+        # What the camera's picture looks like (sim/appearance.py); clean: the paper's. A
+        # textured appearance brings its own background model and flat area, captured at reset
+        # as a real cell's operator would after changing the table or the fabric.
+        self.appearance: Appearance = draw(CLEAN, 0)
+        self.background: BackgroundModel | None = None
+        self._textured = False
+        self._frame = 0
         self._load(fabric)
         self.arms = SimDualArm(self, grip_vertices=operation.grip_vertices,
                                fly=operation.simulate_approach,
@@ -83,7 +92,8 @@ class SimCell(Cell):
     # ---- model -------------------------------------------------------------------------
     def _load(self, code: str) -> None:
         self.fabric = get_fabric(code)
-        self.model = mujoco.MjModel.from_xml_string(build_mjcf(self.fabric, self.scene_config))
+        self.model = mujoco.MjModel.from_xml_string(
+            build_mjcf(self.fabric, self.scene_config, textured=self._textured))
         self.data = mujoco.MjData(self.model)
         self.index = SceneIndex.of(self.model)
         cam = self.model.camera("top").id
@@ -113,6 +123,51 @@ class SimCell(Cell):
             self.home()
             self.settle(0.1, 0.1)
             self._full_area_px = segment(self.render()).area_px
+            self._clean_full_area_px = self._full_area_px
+
+    # ---- appearance --------------------------------------------------------------------
+    def set_appearance(self, appearance: Appearance) -> None:
+        """Render from now on with ``appearance``: the table's and the fabric's textures and
+        the light; for a textured one, the empty table is captured (the background model) and
+        the flat fabric's area measured through it, as ``flatcell calibrate`` does for a real
+        cell. Resets the cloth (call before loading a start)."""
+        if appearance.textured != self._textured:
+            self._textured = appearance.textured
+            self._load(self.fabric.code)
+        self.appearance = appearance
+        self._frame = 0
+        if not appearance.textured:
+            self.background = None
+            self._full_area_px = self._clean_full_area_px
+            return
+        changed = appearance.apply(self.model)
+        if self._renderer is not None:
+            for tid in changed:
+                mujoco.mjr_uploadTexture(self.model, self._renderer._mjr_context, tid)
+        if self._render:
+            frames = []
+            for k in range(4):  # frames of their own: the model learns the sensor's noise
+                self._frame = 1_000_000 + k
+                frames.append(self.render(cloth=False))
+            self._frame = 0
+            self.background = BackgroundModel.fit(frames)
+            mujoco.mj_resetData(self.model, self.data)
+            self.home()
+            self.settle(0.1, 0.1)
+            try:
+                self._full_area_px = segment_on(self.render(), self.background).area_px
+            except NoFabricError:
+                self._full_area_px = self._clean_full_area_px
+
+    def true_mask(self) -> np.ndarray:
+        """The cloth's pixels as the camera sees them (projected triangles, with the image's
+        calibration error): what segmentation should find."""
+        size = self.scene_config.image_size
+        px = self._calibration.world_to_pixel(self.cloth()) + np.asarray(
+            self.appearance.shift_px)
+        canvas = np.zeros((size, size), np.uint8)
+        cv2.fillPoly(canvas, list(np.round(px[self.index.elements]).astype(np.int32)), 1)
+        return canvas
 
     @property
     def calibration(self) -> Calibration:
@@ -248,14 +303,20 @@ class SimCell(Cell):
             self.arms.release(side)
 
     # ---- Cell --------------------------------------------------------------------------
-    def reset(self, seed: int, fabric: str = "I", tier: str = "buckles") -> Observation:
+    def reset(self, seed: int, fabric: str = "I", tier: str = "buckles",
+              appearance: Appearance | str = CLEAN) -> Observation:
         """A seeded deformed start. With a state library the settled state is loaded, not
-        regenerated: the seed still decides which state, and the two are bit-identical."""
+        regenerated: the seed still decides which state, and the two are bit-identical.
+        ``appearance`` (default: the clean picture) changes the picture, never the state."""
         if tier not in TIERS:
             raise ValueError(f"unknown tier {tier!r}; choose from {TIERS}")
         self.safety.clear()  # a new trial: a stop or a fault of the last one is over
         if fabric != self.fabric.code:
             self._load(fabric)
+        if isinstance(appearance, str):  # a set's name: its draw for this seed
+            appearance = draw(appearance, seed) if appearance != CLEAN else draw(CLEAN, 0)
+        if appearance != self.appearance:
+            self.set_appearance(appearance)
         path = (None if self.library is None else
                 library.library_path(self.library, self.fabric, tier, seed, self.scene_config))
         state = None if path is None else library.load(path)
@@ -302,12 +363,16 @@ class SimCell(Cell):
     def observe(self) -> Observation:
         if self._unstable is not None:
             raise CellUnstable(f"the cell needs a reset: {self._unstable}")
-        info = {"geometric_coverage": self.geometric_coverage(),
-                "sim_time_s": float(self.data.time)}
+        info: dict[str, Any] = {"geometric_coverage": self.geometric_coverage(),
+                                "sim_time_s": float(self.data.time)}
+        if self.appearance.textured:
+            info["appearance"] = self.appearance.as_dict()
+        self._frame += 1
         return Observation(image=self.render(), calibration=self._calibration,
-                           full_area_px=self.full_area_px, info=info)
+                           full_area_px=self.full_area_px, info=info, background=self.background)
 
-    def render(self, camera: str = "top", size: tuple[int, int] | None = None) -> np.ndarray:
+    def render(self, camera: str = "top", size: tuple[int, int] | None = None, *,
+               cloth: bool = True) -> np.ndarray:
         if not self._render:
             raise RuntimeError("this SimCell was made with render=False")
         h, w = size or (self.scene_config.image_size, self.scene_config.image_size)
@@ -317,8 +382,10 @@ class SimCell(Cell):
                 return r.render().copy()
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, h, w)
+        self._vis.flexgroup[GROUP_CLOTH] = int(cloth)
         self._renderer.update_scene(self.data, camera, scene_option=self._vis)
-        return self._renderer.render().copy()
+        self._vis.flexgroup[GROUP_CLOTH] = 1
+        return self.appearance.develop(self._renderer.render().copy(), self._frame)
 
     def geometric_coverage(self) -> float:
         """The cloth's projected area through the camera over the flat area: the generator's

@@ -16,10 +16,9 @@ import numpy as np
 
 from flatcell.cell import SUCCESS_COVERAGE, Action, Observation
 from flatcell.config import default
-from flatcell.perception import Perception, perceive
+from flatcell.perception import Perception, PerceptionSettings, perceive, segment_image
 from flatcell.policies import Policy
 from flatcell.vision.candidates import CandidateSet
-from flatcell.vision.segment import segment
 from sim.cell import SimCell
 
 
@@ -46,7 +45,7 @@ class Oracle:
         self.band_px = band_px
 
     def coverage(self, obs: Observation) -> float:
-        return segment(obs.image).coverage(obs.full_area_px)
+        return segment_image(obs.image, background=obs.background).coverage(obs.full_area_px)
 
     def _vertices_for(self, pixels: np.ndarray) -> np.ndarray:
         """The cloth vertex a pad pressing at each pixel would take: the top one nearby."""
@@ -85,8 +84,9 @@ class Oracle:
         return out
 
     def choose(self, obs: Observation) -> OracleChoice:
-        cands = perceive(obs.image, spacing_px=self.spacing_px, band_px=self.band_px,
-                         full_area_px=self.cell.full_area_px).candidates
+        cands = perceive(obs.image, settings=PerceptionSettings(spacing_px=self.spacing_px,
+                                                               band_px=self.band_px),
+                         full_area_px=self.cell.full_area_px, background=obs.background).candidates
         return self.choose_from(cands)
 
     def choose_from(self, cands: CandidateSet) -> OracleChoice:

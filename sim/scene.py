@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from flatcell.config import default
+from sim.appearance import FABRIC_TEX_PX, TABLE_TEX_PX
 from sim.arms import ARMS, arm_mocap_bodies
 from sim.fabrics import CLOTH_SIDE_M, Fabric
 
@@ -37,9 +38,11 @@ class SceneConfig:
 
 
 def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig(), *, assets: str = "",
-               props: str = "") -> str:
+               props: str = "", textured: bool = False) -> str:
     """The cell's MJCF. `assets` and `props` (extra <asset> children and worldbody geoms, e.g.
-    a calibration board, sim/charuco.py) are empty by default: the cell's scene is unchanged."""
+    a calibration board, sim/charuco.py) are empty by default: the cell's scene is unchanged.
+    ``textured``: the table and the cloth take their colour from textures that an appearance
+    fills (sim/appearance.py); without it the scene is the paper's, colours in the geoms."""
     n = config.grid
     spacing = CLOTH_SIDE_M / (n - 1)
     size = config.image_size
@@ -64,6 +67,17 @@ def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig(), *, assets: s
             (0.04, 0.04, 0.55, -0.85, 0, 0.52), (0.04, 0.04, 0.55, 0.85, 0, 0.52),
         )
     )
+    table_look, cloth_look = 'rgba="0.015 0.015 0.015 1"', 'rgba="0.93 0.93 0.91 1"'
+    if textured:
+        assets += (
+            f'<texture name="table_tex" type="2d" builtin="flat" rgb1="0 0 0" '
+            f'width="{TABLE_TEX_PX}" height="{TABLE_TEX_PX}"/>'
+            f'<material name="table_mat" texture="table_tex" texrepeat="1 1"/>'
+            f'<texture name="cloth_tex" type="2d" builtin="flat" rgb1="1 1 1" '
+            f'width="{FABRIC_TEX_PX}" height="{FABRIC_TEX_PX}"/>'
+            f'<material name="cloth_mat" texture="cloth_tex"/>')
+        table_look, cloth_look = 'rgba="1 1 1 1" material="table_mat"', \
+            'rgba="1 1 1 1" material="cloth_mat"'
     return f"""
 <mujoco model="flatcell_cell_{fabric.code}">
   <compiler angle="radian"/>
@@ -76,7 +90,7 @@ def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig(), *, assets: s
   <worldbody>
     <light name="key" pos="0.9 -0.7 1.3" dir="-0.6 0.45 -0.66" directional="true"
            diffuse="0.5 0.5 0.5" specular="0.03 0.03 0.03" castshadow="false"/>
-    <geom name="table" type="plane" size="0.6 0.45 0.01" rgba="0.015 0.015 0.015 1"
+    <geom name="table" type="plane" size="0.6 0.45 0.01" {table_look}
           friction="0.8 0.005 0.0001" {STIFF}/>
     <camera name="top" pos="0 0 {CAMERA_HEIGHT_M}" xyaxes="1 0 0 0 1 0" fovy="{CAMERA_FOVY_DEG}"/>
     <camera name="overview" pos="0 -1.45 1.25" xyaxes="1 0 0 0 0.6 0.8" fovy="50"/>
@@ -85,7 +99,7 @@ def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig(), *, assets: s
     {pads}{props}
     <flexcomp name="cloth" type="grid" dim="2" count="{n} {n} 1"
               spacing="{spacing} {spacing} {spacing}" mass="{fabric.mass_kg}" radius="0.002"
-              pos="0 0 0.003" rgba="0.93 0.93 0.91 1" group="{GROUP_CLOTH}">
+              pos="0 0 0.003" {cloth_look} group="{GROUP_CLOTH}">
       <contact selfcollide="{config.selfcollide}" condim="3" friction="0.9 0.005 0.0001" {STIFF}/>
       <elasticity young="{fabric.sim_young_pa}" poisson="0.3" thickness="{fabric.sim_thickness_m}"
                   elastic2d="both" damping="{config.cloth_damping}"/>

@@ -141,6 +141,11 @@ class Image(Base):
     sim_seed: Mapped[int | None] = mapped_column(Integer)
     sim_fabric: Mapped[str | None] = mapped_column(String(4))
     sim_tier: Mapped[str | None] = mapped_column(String(16))
+    # How the picture looked (sim/appearance.py; None: the clean picture or a camera's), the
+    # fabric mask's outline ([[x, y], ...] polygons) and why perception would not act on it.
+    appearance: Mapped[dict | None] = mapped_column(JSON)
+    outline: Mapped[list | None] = mapped_column(JSON)
+    refusal: Mapped[str | None] = mapped_column(Text)
 
     candidates: Mapped[list[Candidate]] = relationship(
         back_populates="image", order_by="Candidate.id", cascade="all, delete-orphan"
@@ -339,13 +344,16 @@ class Trial(Base):
     fabric: Mapped[str] = mapped_column(String(4))
     tier: Mapped[str] = mapped_column(String(16))
     seed: Mapped[int] = mapped_column(Integer)
-    status: Mapped[str] = mapped_column(String(16), default="running")  # running, done, failed
+    # running, done, failed (the cell became unstable), refused (the picture was not trusted)
+    status: Mapped[str] = mapped_column(String(16), default="running")
     success: Mapped[bool | None] = mapped_column(Boolean)
     operations: Mapped[int] = mapped_column(Integer, default=0)
     initial_coverage: Mapped[float] = mapped_column(Float)
     final_coverage: Mapped[float | None] = mapped_column(Float)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
     finished_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+    appearance: Mapped[dict | None] = mapped_column(JSON)  # sim/appearance.py; None: clean
+    refusal: Mapped[str | None] = mapped_column(Text)  # why the trial stopped (refused)
 
     steps: Mapped[list[Step]] = relationship(back_populates="trial", order_by="Step.index")
 
@@ -377,6 +385,8 @@ class Step(Base):
     # takeover by any worker resumes here. Deferred: step listings do not load it.
     state: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
     replay_file: Mapped[str | None] = mapped_column(String(255))  # 3-D record (sim.replay)
+    outline: Mapped[list | None] = mapped_column(JSON)  # the before image's fabric mask outline
+    refusal: Mapped[str | None] = mapped_column(Text)  # why its after image was not acted on
     created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
 
     trial: Mapped[Trial] = relationship(back_populates="steps")

@@ -33,7 +33,7 @@ from flatcell.db.models import Step, StepBranch, Trial
 from flatcell.images import read_png
 from flatcell.jobs.service import collect_jobs
 from flatcell.learning.data import crop_for, preprocess
-from flatcell.perception import perceive
+from flatcell.perception import PerceptionSettings, perceive
 from flatcell.storage import Store
 
 
@@ -142,7 +142,7 @@ def build_tuples(session: Session, store: Store, settings: Settings, job_ids: li
         rgb = read_png(store.step_path(step.before_sha))
         # The policy's own perception (worker.episodes.seeing); its coverage is not used here.
         seen = perceive(rgb, full_area_px=float(rgb.shape[0] * rgb.shape[1]),
-                        spacing_px=settings.candidate_spacing_px, band_px=settings.center_band_px)
+                        settings=PerceptionSettings.of(settings))
         seg = seen.segmentation
         crop = crop_for(seg.mask, image_size, crop_side)
         grey, m, c = preprocess(seg.seg, seg.mask, seen.candidates.all, crop)

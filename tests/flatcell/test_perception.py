@@ -13,7 +13,7 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from flatcell.config import Settings
-from flatcell.perception import Perception, perceive
+from flatcell.perception import Perception, PerceptionSettings, perceive
 from flatcell.synth import synth_fabric
 from flatcell.vision.segment import NoFabricError
 
@@ -93,7 +93,8 @@ def test_coverage_of_synthetic_fabrics_matches_their_outline(seed: int) -> None:
 @pytest.mark.parametrize("seed", [0, 3, 7])
 def test_candidates_are_the_grid_on_the_fabric_split_at_the_centroid(
         seed: int, spacing: int, band: int) -> None:
-    seen = perceive(synth_fabric(seed).image, full_area_px=FULL, spacing_px=spacing, band_px=band)
+    seen = perceive(synth_fabric(seed).image, full_area_px=FULL,
+                    settings=PerceptionSettings(spacing_px=spacing, band_px=band))
     check_candidates(seen, spacing, band)
 
 
@@ -111,8 +112,7 @@ def test_default_grid_is_the_one_the_labelling_page_offers() -> None:
     settings = Settings(_env_file=None)  # type: ignore[call-arg]
     img = synth_fabric(2).image
     default = perceive(img, full_area_px=FULL)
-    configured = perceive(img, full_area_px=FULL, spacing_px=settings.candidate_spacing_px,
-                          band_px=settings.center_band_px)
+    configured = perceive(img, full_area_px=FULL, settings=PerceptionSettings.of(settings))
     assert as_set(default.candidates.left) == as_set(configured.candidates.left)
     assert as_set(default.candidates.right) == as_set(configured.candidates.right)
 

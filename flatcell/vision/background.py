@@ -1,0 +1,144 @@
+"""Fabric against a model of the empty table: for any table and any fabric.
+
+The paper's pipeline (``segment``) assumes white fabric on a black table: the brighter part of
+the image is fabric. A real cell's camera may look at a light wooden floor, a green mat with
+tape markers, or a dark garment. With a :class:`BackgroundModel` (the empty table, a few frames,
+captured once with ``flatcell calibrate background``), fabric is what differs from the table:
+
+1. Both images in CIE L*a*b*; the difference per pixel, lightness and colour, in units of the
+   table's own per-pixel variation (its noise and texture), with an absolute floor.
+2. Shadows are not fabric: a pixel darker than the table by a common factor whose local texture
+   still matches the table's (normalised cross-correlation over a 7×7 patch) is the table in
+   shadow. On a textureless table a shadow cannot be told from a grey cloth by one frame, and
+   is counted as fabric (light the cell so the arms' shadows fall outside the view).
+3. Close, open, the largest connected component, its holes filled (a printed pattern whose
+   colour is the table's leaves holes; the cloth has none).
+
+The result is the same :class:`Segmentation` as ``segment`` gives, so everything after it
+(coverage, candidates, the networks' input) is unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from flatcell.vision.segment import NoFabricError, Segmentation, to_gray
+
+NOISE_FLOOR = 2.0  # ΔE: no pixel of the table is trusted to vary less than this
+MIN_DELTA_E = 10.0  # ΔE: a pixel differing from the table by less is never fabric
+Z_SCORE = 6.0  # in units of the table's per-pixel variation
+
+
+def _lab(image: np.ndarray) -> np.ndarray:
+    rgb = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2RGB)
+    return cv2.cvtColor(rgb[..., :3].astype(np.float32) / 255.0, cv2.COLOR_RGB2LAB)
+
+
+@dataclass(frozen=True)
+class BackgroundModel:
+    """The empty table as the camera sees it: mean L*a*b* per pixel and its variation."""
+
+    mean: np.ndarray  # H×W×3 float32 L*a*b*
+    spread: np.ndarray  # H×W float32, ΔE units: per-pixel noise, at least NOISE_FLOOR
+    grey: np.ndarray  # H×W float32, the mean frame's grey (for the shadow test)
+
+    @classmethod
+    def fit(cls, frames: list[np.ndarray]) -> BackgroundModel:
+        """From one or more frames of the empty table (more frames: a better noise estimate)."""
+        if not frames:
+            raise ValueError("a background model needs at least one frame of the empty table")
+        shape = frames[0].shape
+        if any(f.shape != shape for f in frames):
+            raise ValueError("the background frames differ in size")
+        labs = np.stack([_lab(f) for f in frames])
+        mean = labs.mean(axis=0)
+        if len(frames) > 1:
+            spread = np.sqrt(((labs - mean) ** 2).sum(axis=3).mean(axis=0))
+        else:
+            spread = np.zeros(shape[:2], np.float32)
+        spread = np.maximum(cv2.GaussianBlur(spread.astype(np.float32), (0, 0), 2.0),
+                            NOISE_FLOOR)
+        grey = np.stack([to_gray(f) for f in frames]).astype(np.float32).mean(axis=0)
+        return cls(mean=mean.astype(np.float32), spread=spread.astype(np.float32), grey=grey)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (int(self.mean.shape[0]), int(self.mean.shape[1]))
+
+    def save(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez_compressed(tmp, mean=self.mean, spread=self.spread, grey=self.grey)
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: Path) -> BackgroundModel:
+        with np.load(path) as z:
+            return cls(mean=z["mean"], spread=z["spread"], grey=z["grey"])
+
+    def difference(self, image: np.ndarray) -> np.ndarray:
+        """ΔE from the table per pixel, over the table's variation there."""
+        delta = _lab(image) - self.mean
+        return np.sqrt((delta ** 2).sum(axis=2))
+
+    def shadow(self, image: np.ndarray, candidate: np.ndarray) -> np.ndarray:
+        """Of the ``candidate`` pixels, those that are the table in shadow: darker by a common
+        factor (0.3–0.95) with the table's texture still there."""
+        grey = to_gray(image).astype(np.float32)
+        ratio = (grey + 1.0) / (self.grey + 1.0)
+        darker = (ratio > 0.3) & (ratio < 0.95)
+        k = (7, 7)
+        mu_i, mu_b = cv2.blur(grey, k), cv2.blur(self.grey, k)
+        var_i = cv2.blur(grey * grey, k) - mu_i ** 2
+        var_b = cv2.blur(self.grey * self.grey, k) - mu_b ** 2
+        cov = cv2.blur(grey * self.grey, k) - mu_i * mu_b
+        textured = var_b > 4.0 * float(np.median(self.spread)) ** 2 + 4.0
+        ncc = cov / np.sqrt(np.maximum(var_i, 1e-3) * np.maximum(var_b, 1e-3))
+        return candidate & darker & textured & (ncc > 0.6)
+
+
+def segment_on(image: np.ndarray, background: BackgroundModel, *, kernel_px: int = 5,
+               min_fraction: float = 0.01) -> Segmentation:
+    """The fabric: what differs from the empty table (module docstring)."""
+    if image.dtype != np.uint8:
+        raise ValueError(f"expected a uint8 image, got {image.dtype}")
+    if image.shape[:2] != background.shape:
+        raise ValueError(f"the image is {image.shape[1]}×{image.shape[0]} but the background "
+                         f"model is {background.shape[1]}×{background.shape[0]}: capture it "
+                         f"again for this camera")
+    diff = background.difference(image)
+    cut = np.maximum(MIN_DELTA_E, Z_SCORE * background.spread)
+    fabric = diff > cut
+    fabric &= ~background.shadow(image, fabric)
+    binary = fabric.astype(np.uint8) * 255
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (kernel_px, kernel_px))
+    # Close first: where a printed pattern's edge blends to the table's colour, thin gaps
+    # split the cloth, and opening first would erase the stripes between them.
+    binary = cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel)
+    binary = cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    if count < 2:
+        raise NoFabricError("no fabric found: nothing differs from the empty table")
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    mask = fill_holes((labels == largest).astype(np.uint8))
+    area = int(mask.sum())
+    if area < min_fraction * mask.size:
+        raise NoFabricError(f"no fabric found: the largest region that differs from the table "
+                            f"covers {area} px, under {min_fraction:.1%} of the image")
+    ys, xs = np.nonzero(mask)
+    seg = image * (mask[..., None] if image.ndim == 3 else mask)
+    return Segmentation(mask=mask, seg=seg, area_px=area,
+                        centroid=(float(xs.mean()), float(ys.mean())),
+                        threshold=float(np.median(cut)))
+
+
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """The mask with every region it encloses filled."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    out = np.zeros_like(mask)
+    cv2.drawContours(out, contours, -1, 1, thickness=cv2.FILLED)
+    return out
