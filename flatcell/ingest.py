@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import io
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, TypeVar
@@ -17,36 +19,32 @@ from flatcell.config import Settings
 from flatcell.db.models import Candidate, FabricType, Image, Side
 from flatcell.db.session import Database
 from flatcell.errors import Conflict, InvalidInput
-from flatcell.images import decode_upload, encode_png, file_sha256, normalise
+from flatcell.images import atomic_write, decode_upload, encode_png, file_sha256, normalise
+from flatcell.perception import Perception, PerceptionSettings, perceive
 from flatcell.storage import Store
-from flatcell.vision.candidates import CandidateSet, grid_candidates
-from flatcell.vision.segment import NoFabricError, Segmentation, segment
+from flatcell.vision.background import BackgroundModel
+from flatcell.vision.segment import NoFabricError
 
 T = TypeVar("T")
 
 
-@dataclass(frozen=True)
-class Analysis:
-    segmentation: Segmentation
-    candidates: CandidateSet
-
-
-def analyse(rgb: np.ndarray, settings: Settings, *, name: str = "image") -> Analysis:
-    """The same vision pipeline for uploads, imports and (later) rendered observations."""
+def analyse(rgb: np.ndarray, settings: Settings, *, name: str = "image",
+            full_area_px: float | None = None,
+            background: BackgroundModel | None = None) -> Perception:
+    """The same vision pipeline for uploads, imports and rendered observations (perception's,
+    with its confidence check against ``full_area_px``, by default the configured flat area)."""
     try:
-        seg = segment(rgb, min_fraction=settings.min_fabric_fraction,
-                      min_contrast=settings.min_fabric_contrast)
+        seen = perceive(rgb, full_area_px=full_area_px or settings.full_area_px,
+                        settings=PerceptionSettings.of(settings), background=background)
     except NoFabricError as exc:
         raise InvalidInput(f"{name}: {exc}") from None
-    cands = grid_candidates(seg.mask, seg.centroid[0], spacing_px=settings.candidate_spacing_px,
-                            band_px=settings.center_band_px)
-    for side, pts in (("left", cands.left), ("right", cands.right)):
+    for side, pts in (("left", seen.candidates.left), ("right", seen.candidates.right)):
         if len(pts) == 0:
             raise InvalidInput(
                 f"{name}: the fabric region gives no {side} candidates at a "
                 f"{settings.candidate_spacing_px}-px grid; it is too small or too narrow"
             )
-    return Analysis(segmentation=seg, candidates=cands)
+    return seen
 
 
 @dataclass(frozen=True)
@@ -64,6 +62,12 @@ class Prepared:
     centroid: tuple[float, float]
     left: np.ndarray
     right: np.ndarray
+    # False for a render (`prepare_render`): its PNG is the working image, stored once (there
+    # is no other original to keep).
+    keep_original: bool = True
+    outline: list | None = None  # the fabric mask's outline (flatcell.perception.outline)
+    refusal: str | None = None  # why perception would not act on it (the confidence check)
+    appearance: dict | None = None  # a simulated render's (sim/appearance.py)
 
 
 def prepare(source: bytes | IO[bytes], settings: Settings, *, name: str = "upload") -> Prepared:
@@ -78,7 +82,53 @@ def prepare(source: bytes | IO[bytes], settings: Settings, *, name: str = "uploa
     return Prepared(name=name, source=source, sha256=decoded.sha256, ext=decoded.ext,
                     working_png=encode_png(rgb), width=rgb.shape[1], height=rgb.shape[0],
                     area_px=seg.area_px, centroid=seg.centroid,
-                    left=result.candidates.left, right=result.candidates.right)
+                    left=result.candidates.left, right=result.candidates.right,
+                    outline=result.outline, refusal=result.refusal)
+
+
+def prepare_render(rgb: np.ndarray, settings: Settings, *, name: str = "render",
+                   full_area_px: float | None = None, background: BackgroundModel | None = None,
+                   appearance: dict | None = None) -> Prepared:
+    """A rendered (or captured) RGB frame, as `prepare` takes its PNG but without the PNG's
+    round trip: normalised, analysed and PNG-encoded once. Its working PNG is the image (its
+    SHA-256 the row's; for a frame already at the working size, the PNG `prepare` would have
+    been given), stored once. No side effects: a caller in a write transaction prepares first.
+    ``background``, ``full_area_px`` and ``appearance``: the observation's (a varied render).
+    """
+    rgb = normalise(rgb, settings.image_size)
+    result = analyse(rgb, settings, name=name, full_area_px=full_area_px, background=background)
+    seg = result.segmentation
+    png = encode_png(rgb)
+    return Prepared(name=name, source=png, sha256=hashlib.sha256(png).hexdigest(), ext="png",
+                    working_png=png, width=rgb.shape[1], height=rgb.shape[0],
+                    area_px=seg.area_px, centroid=seg.centroid,
+                    left=result.candidates.left, right=result.candidates.right,
+                    keep_original=False, outline=result.outline, refusal=result.refusal,
+                    appearance=appearance)
+
+
+def store_files(store: Store, p: Prepared) -> list[Path]:
+    """Write a prepared image's files (a render's one PNG; an upload's original and working
+    image); returns those this call created (content-addressed: others may be there already)."""
+    if p.keep_original:
+        return store.put(p.sha256, p.source, p.ext, p.working_png)
+    return [path] if atomic_write(path := store.image_path(p.sha256), p.working_png) else []
+
+
+@contextmanager
+def files_first(store: Store, p: Prepared) -> Iterator[None]:
+    """Store a prepared image's files before the transaction that adds its row (no write lock
+    held while writing them), and remove those this call created if the block fails:
+
+        with files_first(store, prepared), db.session(write=True) as s:
+            ingest(s, store, prepared, settings, source=...)
+    """
+    created = store_files(store, p)
+    try:
+        yield
+    except BaseException:
+        store.remove(created)
+        raise
 
 
 def fabric_id(session: Session, fabric_code: str | None) -> int | None:
@@ -101,6 +151,7 @@ def _insert(session: Session, p: Prepared, *, source: str, fabric: int | None,
         width=p.width, height=p.height, mask_area_px=p.area_px,
         full_area_px=full, coverage=min(1.0, p.area_px / float(full)),  # see Segmentation
         centroid_x=p.centroid[0], centroid_y=p.centroid[1],
+        outline=p.outline, refusal=p.refusal, appearance=p.appearance,
     )
     image.candidates = [
         Candidate(x=int(x), y=int(y), side=side)
@@ -147,7 +198,7 @@ def ingest(
     if existing is not None:
         return existing, False
     prepared = data if isinstance(data, Prepared) else prepare(data, settings, name=name)
-    created = store.put(prepared.sha256, prepared.source, prepared.ext, prepared.working_png)
+    created = store_files(store, prepared)  # none when `files_first` stored them
     try:
         return _insert(session, prepared, source=source, fabric=fabric,
                        full=full_area_px or settings.full_area_px)
@@ -187,7 +238,7 @@ def ingest_batch(
     try:
         for _, p in plan:
             if p is not None:
-                created += store.put(p.sha256, p.source, p.ext, p.working_png)
+                created += store_files(store, p)
         with db.session(write=True) as session:
             rows: dict[str, Image] = {}
             out = []

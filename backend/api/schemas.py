@@ -8,6 +8,7 @@ from typing import Annotated, Generic, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, StrictInt, StrictStr
 
 from flatcell.db.models import AnnotationKind, AnnotationSource, JobStatus, Review, Role, Side
+from flatcell.evaluation import Figures
 from flatcell.fields import Id, Index, Text
 from flatcell.jobs.params import KINDS
 from flatcell.seedlists import MAX_SEEDS, SEED_LIMIT
@@ -66,6 +67,12 @@ class ImagePublic(ORM):
     centroid_x: float
     centroid_y: float
     created_at: UTCDatetime
+    outline: list[list[list[int]]] | None = Field(None, description=(
+        "the fabric mask's outline as perception found it: polygons of [x, y] pixels"))
+    refusal: str | None = Field(None, description=(
+        "why perception would not act on this picture (the confidence check), or null"))
+    appearance: dict | None = Field(None, description=(
+        "how a simulated render looked (docs/perception.md); null: clean or a camera's"))
     png_url: str = ""
 
 
@@ -244,7 +251,7 @@ class Health(BaseModel):
 
 
 class JobCreate(StrictBody):
-    kind: str = Field(description="generate, flatten, collect, evaluate, label-oracle or train",
+    kind: str = Field(description=", ".join(sorted(KINDS)[:-1]) + " or " + sorted(KINDS)[-1],
                       json_schema_extra={"enum": [k for k in sorted(KINDS)]})
     params: dict = Field(default_factory=dict, description="the kind's parameters "
                          "(flatcell.jobs.params), as strictly typed as the body; an unknown or "
@@ -299,6 +306,10 @@ class StepPublic(ORM):
     before_url: str = ""
     after_url: str | None = None
     replay: bool = Field(False, description="a 3-D record of this step can be replayed")
+    outline: list[list[list[int]]] | None = Field(None, description=(
+        "the fabric mask's outline on the before image: polygons of [x, y] pixels"))
+    refusal: str | None = Field(None, description=(
+        "why perception would not act on the after image (the trial stopped there), or null"))
 
 
 class TrialPublic(ORM):
@@ -315,41 +326,34 @@ class TrialPublic(ORM):
     operations: int
     initial_coverage: float
     final_coverage: float | None
+    appearance: dict | None = Field(None, description=(
+        "how the simulated camera's picture looked (docs/perception.md); null: clean"))
+    refusal: str | None = Field(None, description=(
+        "status refused: why perception would not act on the picture"))
 
 
 class TrialWithSteps(TrialPublic):
     steps: list[StepPublic]
 
 
-class EvaluationPublic(ORM):
+class _EvaluationKey(ORM):
     job_id: int
     policy: str
     policy_version: str
     fabric: str
     tier: str
     seed_list: str
-    trials: int
-    final_success_rate: float
-    one_op_success_rate: float
-    mean_operations: float
-    std_operations: float
-    min_operations: int
-    max_operations: int
+
+
+class EvaluationPublic(Figures, _EvaluationKey):  # its Table 2 figures: flatcell.evaluation
     max_ops: int
     created_at: UTCDatetime
 
 
-class EvaluationFigures(BaseModel):
+class EvaluationFigures(Figures):
     """Table 2 figures of the trials of one or more stored rows, pooled over trials."""
 
     model_config = ConfigDict(from_attributes=True)
-    trials: int
-    final_success_rate: float
-    one_op_success_rate: float
-    mean_operations: float
-    std_operations: float = Field(description="population standard deviation over the trials")
-    min_operations: int
-    max_operations: int
     rows: int = Field(description="stored evaluation rows pooled: the latest of each fabric and "
                                   "tier that passed the filters")
 

@@ -604,8 +604,10 @@ export interface paths {
         /**
          * Job Kinds
          * @description Every job kind with the JSON schema of its params (the dashboard's "New job" form is
-         *     generated from these); policy fields carry "format": "policy". Internal kinds (queued by
-         *     the system, refused from POST /api/jobs) are listed with internal: true.
+         *     generated from these); policy fields carry "format": "policy". A count or trials field's
+         *     maximum is this deployment's per-job quota where that is lower than the params allow.
+         *     Internal kinds (queued by the system, refused from POST /api/jobs) are listed with
+         *     internal: true.
          */
         get: operations["job_kinds_api_job_kinds_get"];
         put?: never;
@@ -1199,7 +1201,10 @@ export interface components {
             policy_version: string;
             /** Seed List */
             seed_list: string;
-            /** Std Operations */
+            /**
+             * Std Operations
+             * @description population standard deviation over the trials
+             */
             std_operations: number;
             /** Tier */
             tier: string;
@@ -1262,6 +1267,13 @@ export interface components {
         };
         /** ImagePublic */
         ImagePublic: {
+            /**
+             * Appearance
+             * @description how a simulated render looked (docs/perception.md); null: clean or a camera's
+             */
+            appearance?: {
+                [key: string]: unknown;
+            } | null;
             /** Centroid X */
             centroid_x: number;
             /** Centroid Y */
@@ -1281,10 +1293,20 @@ export interface components {
             /** Original Name */
             original_name: string | null;
             /**
+             * Outline
+             * @description the fabric mask's outline as perception found it: polygons of [x, y] pixels
+             */
+            outline?: number[][][] | null;
+            /**
              * Png Url
              * @default
              */
             png_url: string;
+            /**
+             * Refusal
+             * @description why perception would not act on this picture (the confidence check), or null
+             */
+            refusal?: string | null;
             /** Sha256 */
             sha256: string;
             /** Source */
@@ -1294,6 +1316,13 @@ export interface components {
         };
         /** ImageWithCandidates */
         ImageWithCandidates: {
+            /**
+             * Appearance
+             * @description how a simulated render looked (docs/perception.md); null: clean or a camera's
+             */
+            appearance?: {
+                [key: string]: unknown;
+            } | null;
             /** Candidates */
             candidates: components["schemas"]["CandidatePublic"][];
             /** Centroid X */
@@ -1315,10 +1344,20 @@ export interface components {
             /** Original Name */
             original_name: string | null;
             /**
+             * Outline
+             * @description the fabric mask's outline as perception found it: polygons of [x, y] pixels
+             */
+            outline?: number[][][] | null;
+            /**
              * Png Url
              * @default
              */
             png_url: string;
+            /**
+             * Refusal
+             * @description why perception would not act on this picture (the confidence check), or null
+             */
+            refusal?: string | null;
             /** Sha256 */
             sha256: string;
             /** Source */
@@ -1330,7 +1369,7 @@ export interface components {
         JobCreate: {
             /**
              * Kind
-             * @description generate, flatten, collect, evaluate, label-oracle or train
+             * @description collect, evaluate, flatten, generate, label-oracle, rl or train
              * @enum {string}
              */
             kind: "collect" | "evaluate" | "flatten" | "generate" | "label-oracle" | "rl" | "train";
@@ -1859,8 +1898,18 @@ export interface components {
             index: number;
             /** Noise Px */
             noise_px: number[] | null;
+            /**
+             * Outline
+             * @description the fabric mask's outline on the before image: polygons of [x, y] pixels
+             */
+            outline?: number[][][] | null;
             /** Peak Force N */
             peak_force_n: number | null;
+            /**
+             * Refusal
+             * @description why perception would not act on the after image (the trial stopped there), or null
+             */
+            refusal?: string | null;
             /**
              * Replay
              * @description a 3-D record of this step can be replayed
@@ -1937,6 +1986,13 @@ export interface components {
         };
         /** TrialPublic */
         TrialPublic: {
+            /**
+             * Appearance
+             * @description how the simulated camera's picture looked (docs/perception.md); null: clean
+             */
+            appearance?: {
+                [key: string]: unknown;
+            } | null;
             /** Fabric */
             fabric: string;
             /** Final Coverage */
@@ -1955,6 +2011,11 @@ export interface components {
             policy: string;
             /** Policy Version */
             policy_version: string;
+            /**
+             * Refusal
+             * @description status refused: why perception would not act on the picture
+             */
+            refusal?: string | null;
             /** Seed */
             seed: number;
             /** Status */
@@ -1966,6 +2027,13 @@ export interface components {
         };
         /** TrialWithSteps */
         TrialWithSteps: {
+            /**
+             * Appearance
+             * @description how the simulated camera's picture looked (docs/perception.md); null: clean
+             */
+            appearance?: {
+                [key: string]: unknown;
+            } | null;
             /** Fabric */
             fabric: string;
             /** Final Coverage */
@@ -1984,6 +2052,11 @@ export interface components {
             policy: string;
             /** Policy Version */
             policy_version: string;
+            /**
+             * Refusal
+             * @description status refused: why perception would not act on the picture
+             */
+            refusal?: string | null;
             /** Seed */
             seed: number;
             /** Status */
@@ -2020,6 +2093,13 @@ export interface components {
         };
         /** UploadedImage */
         UploadedImage: {
+            /**
+             * Appearance
+             * @description how a simulated render looked (docs/perception.md); null: clean or a camera's
+             */
+            appearance?: {
+                [key: string]: unknown;
+            } | null;
             /** Centroid X */
             centroid_x: number;
             /** Centroid Y */
@@ -2044,10 +2124,20 @@ export interface components {
             /** Original Name */
             original_name: string | null;
             /**
+             * Outline
+             * @description the fabric mask's outline as perception found it: polygons of [x, y] pixels
+             */
+            outline?: number[][][] | null;
+            /**
              * Png Url
              * @default
              */
             png_url: string;
+            /**
+             * Refusal
+             * @description why perception would not act on this picture (the confidence check), or null
+             */
+            refusal?: string | null;
             /** Sha256 */
             sha256: string;
             /** Source */
