@@ -1,5 +1,6 @@
 """What every command group shares: the stderr console, a refusal as one line and exit code 2,
-a database session whose refusals become exactly that, and stdout kept for results."""
+a database session whose refusals become exactly that, stdout kept for results, and job
+params' defaults for the options that set them."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import os
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import TYPE_CHECKING, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import typer
 from rich.console import Console
@@ -17,6 +18,7 @@ from rich.markup import escape
 from flatcell.config import get_settings
 
 if TYPE_CHECKING:
+    from pydantic import BaseModel
     from sqlalchemy.orm import Session
 
     from flatcell.db.session import Database
@@ -70,3 +72,10 @@ def stdout_to_stderr() -> Iterator[None]:
 def split(text: str) -> list[str]:
     """A comma-separated option as its non-empty parts."""
     return [part.strip() for part in text.split(",") if part.strip()]
+
+
+def default(model: type[BaseModel], name: str) -> Any:
+    """A job params field's default (flatcell.jobs.params owns it) for the option that sets it;
+    a list's as the comma-separated text the option takes."""
+    value = model.model_fields[name].get_default(call_default_factory=True)
+    return ",".join(value) if isinstance(value, list) else value

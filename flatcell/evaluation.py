@@ -8,6 +8,10 @@ pooled row is the row of the pooled trials, never an average of averages.
 A stored row (`EvaluationRow`) keeps trials, both success rates, the mean, the population
 standard deviation and the range, which is all a tally needs: rate × trials gives the counts
 back (rounded to whole trials) and trials × std² gives M2.
+
+`Figures` defines a row's figures once: the API's schemas are made from it (they extend it),
+the evaluate job's result and the command line's table from its fields (`FIGURES`); the stored
+row's columns are held to it by tests/flatcell/test_evaluation.py.
 """
 
 from __future__ import annotations
@@ -19,28 +23,12 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-
-class FigureFields(Protocol):
-    """A row's Table 2 figures: `Figures`, a stored row, the API's schemas."""
-
-    @property
-    def trials(self) -> int: ...
-    @property
-    def final_success_rate(self) -> float: ...
-    @property
-    def one_op_success_rate(self) -> float: ...
-    @property
-    def mean_operations(self) -> float: ...
-    @property
-    def std_operations(self) -> float: ...
-    @property
-    def min_operations(self) -> int: ...
-    @property
-    def max_operations(self) -> int: ...
+from pydantic import BaseModel, ConfigDict, Field
 
 
-class StoredRow(FigureFields, Protocol):
-    """What the tables read of a stored evaluation row (`flatcell.db.models.EvaluationRow`)."""
+class StoredRow(Protocol):
+    """What the tables read of a stored evaluation row (`flatcell.db.models.EvaluationRow`),
+    besides its `Figures`."""
 
     @property
     def job_id(self) -> int: ...
@@ -74,16 +62,18 @@ class Tally:
                    max_operations=operations)
 
     @classmethod
-    def of_row(cls, row: FigureFields) -> Tally:
-        """A stored row's tally (the inverse of `Figures.of_tally`)."""
-        n = row.trials
+    def of_row(cls, row: object) -> Tally:
+        """The tally of a row's figures (a stored row, `Figures`, a schema): the inverse of
+        `Figures.of_tally`."""
+        f = Figures.of(row)
+        n = f.trials
         if n <= 0:
             return cls()
-        return cls(trials=n, successes=round(row.final_success_rate * n),
-                   one_op_successes=round(row.one_op_success_rate * n),
-                   mean_operations=float(row.mean_operations),
-                   m2_operations=n * float(row.std_operations) ** 2,
-                   min_operations=row.min_operations, max_operations=row.max_operations)
+        return cls(trials=n, successes=round(f.final_success_rate * n),
+                   one_op_successes=round(f.one_op_success_rate * n),
+                   mean_operations=float(f.mean_operations),
+                   m2_operations=n * float(f.std_operations) ** 2,
+                   min_operations=f.min_operations, max_operations=f.max_operations)
 
     def __add__(self, other: Tally) -> Tally:
         if not other.trials:
@@ -109,15 +99,16 @@ def tally(parts: Iterable[Tally]) -> Tally:
     return total
 
 
-@dataclass(frozen=True)
-class Figures:
-    """One Table 2 row's figures: rates over trials, operations mean ± population std (min–max)."""
+class Figures(BaseModel):
+    """One Table 2 row's figures: rates over trials, operations mean ± population std (min–max).
+    The API's schemas of rows and tables extend it."""
 
+    model_config = ConfigDict(frozen=True)
     trials: int
     final_success_rate: float
     one_op_success_rate: float
     mean_operations: float
-    std_operations: float
+    std_operations: float = Field(description="population standard deviation over the trials")
     min_operations: int
     max_operations: int
 
@@ -130,8 +121,30 @@ class Figures:
                    std_operations=math.sqrt(max(t.m2_operations, 0.0) / n) if n else 0.0,
                    min_operations=t.min_operations or 0, max_operations=t.max_operations or 0)
 
+    @classmethod
+    def of(cls, row: object) -> Figures:
+        """The figures of anything that has them as attributes (a stored row, a schema)."""
+        if isinstance(row, Figures):
+            return row
+        return cls.model_validate(row, from_attributes=True)
+
     def as_dict(self) -> dict[str, float | int]:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        return {name: getattr(self, name) for name in FIGURES}
+
+    def reported(self) -> dict[str, float | int]:
+        """As an evaluate job's result gives them: the operations' mean and std to 3 places."""
+        return {**self.as_dict(), "mean_operations": round(self.mean_operations, 3),
+                "std_operations": round(self.std_operations, 3)}
+
+    def cells(self) -> tuple[str, ...]:
+        """As a text table shows them, under `TEXT_COLUMNS`."""
+        return (str(self.trials), f"{self.final_success_rate:.0%}",
+                f"{self.one_op_success_rate:.0%}", f"{self.mean_operations:.2f}",
+                f"{self.std_operations:.2f}", f"{self.min_operations}–{self.max_operations}")
+
+
+FIGURES: tuple[str, ...] = tuple(Figures.model_fields)
+TEXT_COLUMNS = ("trials", "final", "one-op", "ops mean", "sd", "range")  # Figures.cells
 
 
 def pool(parts: Iterable[Tally]) -> Figures:

@@ -8,7 +8,15 @@ import itertools
 import numpy as np
 import pytest
 
-from flatcell.evaluation import Figures, Tally, pool, sort_fabrics, trial_figures
+from flatcell.evaluation import (
+    FIGURES,
+    TEXT_COLUMNS,
+    Figures,
+    Tally,
+    pool,
+    sort_fabrics,
+    trial_figures,
+)
 
 GROUPS = [[(True, 1), (True, 2), (False, 3), (True, 2)],
           [(False, 5), (True, 7), (False, 6), (False, 6), (True, 8), (False, 4)],
@@ -43,10 +51,33 @@ def test_pooled_rows_are_the_pooled_trials() -> None:
 def test_a_row_round_trips_and_nothing_is_zero() -> None:
     f = trial_figures(GROUPS[1])
     assert Figures.of_tally(Tally.of_row(f)).as_dict() == pytest.approx(f.as_dict())
-    assert pool([]) == Figures(0, 0.0, 0.0, 0.0, 0.0, 0, 0)
+    assert pool([]) == Figures(trials=0, final_success_rate=0.0, one_op_success_rate=0.0,
+                               mean_operations=0.0, std_operations=0.0, min_operations=0,
+                               max_operations=0)
     assert Tally() + Tally.of_row(f) == Tally.of_row(f)
 
 
 def test_fabric_order() -> None:
     assert sort_fabrics(["IV", "II", "X", "I", "III", "cotton", "IX", "II"]) == [
         "I", "II", "III", "IV", "IX", "X", "cotton"]
+
+
+def test_every_place_a_row_is_kept_has_the_figures_as_figures_defines_them() -> None:
+    """`Figures` is the one definition: the stored row's columns (flatcell.db.models) are held
+    to it here; the API's schemas extend it; the job's result and the CLI's table use it."""
+    from sqlalchemy import Float, Integer
+
+    from backend.api.schemas import EvaluationFigures, EvaluationPublic, Table2Row
+    from flatcell.db.models import EvaluationRow
+
+    columns = EvaluationRow.__table__.columns
+    kinds = {int: Integer, float: Float}
+    for name, field in Figures.model_fields.items():
+        assert isinstance(columns[name].type, kinds[field.annotation]), name  # type: ignore[index]
+    for schema in (EvaluationPublic, EvaluationFigures, Table2Row):
+        assert issubclass(schema, Figures)
+    assert list(EvaluationPublic.model_fields)[6:13] == list(FIGURES)  # after the row's key
+    f = trial_figures(GROUPS[0])
+    assert Figures.of(EvaluationRow(**f.as_dict())) == f
+    assert Tally.of_row(EvaluationFigures(**f.as_dict(), rows=1)) == Tally.of_row(f)
+    assert list(f.reported()) == list(FIGURES) and len(f.cells()) == len(TEXT_COLUMNS)
