@@ -231,6 +231,10 @@ class KeyCreated(BaseModel):
     annotator: AnnotatorPublic
     key: str = Field(description="shown once; only its hash is stored")
     prefix: str
+    other_live_keys: list[str] = Field(default_factory=list, description=(
+        "prefixes of the name's other keys not revoked: a name that already had one gets a "
+        "second key for the same person (their labels count together); revoke the old one "
+        "if this replaces it"))
 
 
 class KeyPublic(ORM):
@@ -413,6 +417,9 @@ class WorkerPublic(ORM):
     started_at: UTCDatetime
     heartbeat_at: UTCDatetime
     job_id: int | None
+    job_internal: bool = Field(False, description=(
+        "the job is one flatcell queued itself (a demonstrator's label executed on the "
+        "simulated cell), which GET /api/jobs does not list"))
     viewer_url: str | None = Field(description="where the worker's viewer listens (for the API)")
     viewer_path: str | None = Field(None, description="the viewer through the API's proxy")
     alive: bool = False

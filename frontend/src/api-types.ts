@@ -36,6 +36,11 @@ export interface paths {
         /**
          * New Key
          * @description Create an annotator (if new) and a key for it. The key is shown only in this response.
+         *
+         *     A name that exists already (with the same role; another role is a 409) gets one more key
+         *     of the same person: that is how a key is replaced without a gap (create, switch, revoke the
+         *     old). The answer lists the name's other live keys in other_live_keys, so a second key made
+         *     by mistake (two people given one name) is seen at once.
          */
         post: operations["new_key_api_admin_keys_post"];
         delete?: never;
@@ -1469,6 +1474,11 @@ export interface components {
              * @description shown once; only its hash is stored
              */
             key: string;
+            /**
+             * Other Live Keys
+             * @description prefixes of the name's other keys not revoked: a name that already had one gets a second key for the same person (their labels count together); revoke the old one if this replaces it
+             */
+            other_live_keys?: string[];
             /** Prefix */
             prefix: string;
         };
@@ -2178,6 +2188,12 @@ export interface components {
             id: string;
             /** Job Id */
             job_id: number | null;
+            /**
+             * Job Internal
+             * @description the job is one flatcell queued itself (a demonstrator's label executed on the simulated cell), which GET /api/jobs does not list
+             * @default false
+             */
+            job_internal: boolean;
             /** Pid */
             pid: number;
             /**

@@ -18,11 +18,20 @@ router = APIRouter(prefix="/admin", tags=["admin"])
 
 @router.post("/keys", status_code=201, response_model=KeyCreated, responses=errors(409))
 def new_key(db: DatabaseDep, _: Admin, body: KeyCreate) -> KeyCreated:
-    """Create an annotator (if new) and a key for it. The key is shown only in this response."""
+    """Create an annotator (if new) and a key for it. The key is shown only in this response.
+
+    A name that exists already (with the same role; another role is a 409) gets one more key
+    of the same person: that is how a key is replaced without a gap (create, switch, revoke the
+    old). The answer lists the name's other live keys in other_live_keys, so a second key made
+    by mistake (two people given one name) is seen at once."""
     with db.session(write=True) as session:
         annotator, key = create_key(session, body.name, body.role)
+        prefix = key.split("_")[1]
+        others = session.scalars(select(ApiKey.prefix).where(
+            ApiKey.annotator_id == annotator.id, ApiKey.revoked_at.is_(None),
+            ApiKey.prefix != prefix).order_by(ApiKey.id))
         return KeyCreated(annotator=AnnotatorPublic.model_validate(annotator), key=key,
-                          prefix=key.split("_")[1])
+                          prefix=prefix, other_live_keys=list(others))
 
 
 @router.get("/keys", response_model=ListOf[KeyPublic])

@@ -41,6 +41,7 @@ from backend.api.schemas import (
     TrialWithSteps,
     WorkerPublic,
 )
+from flatcell.config import Settings
 from flatcell.db.models import Annotator, Job, JobStatus, Role, Step, Trial, WorkerRow, utcnow
 from flatcell.errors import InvalidInput, NotFound
 from flatcell.jobs import service
@@ -68,13 +69,41 @@ def params_schema(model: type) -> dict:
     return schema
 
 
+# The field each kind's per-job quota bounds (FLATCELL_MAX_JOB_IMAGES / _TRIALS): an
+# evaluation's trials are policies × fabrics × seeds, so one policy on one fabric bounds seeds.
+QUOTA_FIELDS = {"generate": "count", "label-oracle": "count", "flatten": "trials",
+                "collect": "trials", "evaluate": "seeds"}
+
+
+def with_quota(kind: str, schema: dict, settings: Settings) -> dict:
+    """The params' schema with the quota this deployment applies as the field's maximum (what
+    create_job refuses above), so a form offers the limit a job can really have."""
+    name = QUOTA_FIELDS.get(kind)
+    prop = schema.get("properties", {}).get(name) if name else None
+    if prop is None:
+        return schema
+    images = kind in ("generate", "label-oracle")
+    limit = settings.max_job_images if images else settings.max_job_trials
+    setting = "FLATCELL_MAX_JOB_IMAGES" if images else "FLATCELL_MAX_JOB_TRIALS"
+    bounded = [b for b in [prop, *prop.get("anyOf", [])] if "maximum" in b]
+    for b in bounded or [prop]:
+        b["maximum"] = min(b.get("maximum", limit), limit)
+    per_job = (f"policies × fabrics × seeds: at most {limit} trials per job ({setting})"
+               if kind == "evaluate" else f"at most {limit} per job ({setting})")
+    prop["description"] = "; ".join(x for x in (prop.get("description"), per_job) if x)
+    return schema
+
+
 @router.get("/job-kinds", response_model=ListOf[JobKindPublic])
-def job_kinds(_: JobClient) -> object:
+def job_kinds(_: JobClient, settings: SettingsDep) -> object:
     """Every job kind with the JSON schema of its params (the dashboard's "New job" form is
-    generated from these); policy fields carry "format": "policy". Internal kinds (queued by
-    the system, refused from POST /api/jobs) are listed with internal: true."""
+    generated from these); policy fields carry "format": "policy". A count or trials field's
+    maximum is this deployment's per-job quota where that is lower than the params allow.
+    Internal kinds (queued by the system, refused from POST /api/jobs) are listed with
+    internal: true."""
     data = [JobKindPublic(kind=kind, description=(model.__doc__ or "").strip(),
-                          internal=model.internal, params_schema=params_schema(model))
+                          internal=model.internal,
+                          params_schema=with_quota(kind, params_schema(model), settings))
             for kind, model in sorted({**KINDS, **INTERNAL_KINDS}.items())]
     return ListOf[JobKindPublic](data=data, count=len(data))
 
@@ -257,11 +286,14 @@ def workers(session: ReadSession, user: JobClient) -> object:
         query = query.where(WorkerRow.job_id.in_(select(Job.id).where(*scope)))
     rows = list(session.scalars(query))
     viewers = user.role in (Role.supervisor, Role.admin)  # who may open a viewer (viewer.py)
+    job_ids = {r.job_id for r in rows if r.job_id is not None}
+    internal = set(session.scalars(select(Job.id).where(
+        Job.id.in_(job_ids), Job.kind.in_(INTERNAL_KINDS)))) if job_ids else set()
     now = utcnow()
     data = []
     for r in rows:
         out = WorkerPublic.model_validate(r).model_copy(update={
-            "alive": is_alive(r.heartbeat_at, now),
+            "alive": is_alive(r.heartbeat_at, now), "job_internal": r.job_id in internal,
             "viewer_path": viewer_path(r.id) if r.viewer_url and viewers else None})
         if not viewers:
             out = out.model_copy(update={"viewer_url": None})
