@@ -2,7 +2,7 @@
 import { ApiError, getJson, loadImage, postJson } from "./api";
 import { headerHtml } from "./html";
 import { actionFor, type Mode, SKIP_REASONS } from "./keys";
-import { type Execution, GIVE_UP_MS, isFinal, pollDelay, resultLine, rewardTone, type Suggestion, suggestionState } from "./labelresult";
+import { type Execution, GIVE_UP_MS, isFinal, pollDelay, resultHeading, resultLine, rewardTone, type Suggestion, suggestionState } from "./labelresult";
 import * as sel from "./selection";
 import { css } from "./stepdraw";
 import type { AnnotationPublic, Candidate, Me, NextResponse, Progress, Task, UiConfig, UndoResponse } from "./types";
@@ -37,14 +37,15 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
           <button id="skip" type="button">Skip (S)</button>
         </div>
         <section id="result" class="label-result" hidden aria-live="polite">
-          <h3>Your last label, executed</h3>
+          <h3 id="result-title">Your last label: waiting for the cell</h3>
           <div class="thumbs"><img id="result-before" alt="before"><span>→</span><img id="result-after" alt="after"></div>
           <p id="result-line"></p>
         </section>
         <dl class="help">
           <dt>Click</dt><dd>left point (green), then right point (red); snaps to the nearest candidate</dd>
           <dt>Enter</dt><dd>submit and go to the next image</dd>
-          <dt>Backspace</dt><dd>remove the last point; with none, undo the last submission (its points come back)</dd>
+          <dt>Dashed rings</dt><dd>a policy's suggested pair, already picked: Enter accepts it, a click replaces the nearer point</dd>
+          <dt>Backspace</dt><dd>remove the last point you set; with none of yours on screen (no points, or a suggestion as it came), undo the last submission (its points come back)</dd>
           <dt>S</dt><dd>skip with a reason</dd>
           <dt>Arrows, Space</dt><dd>move the cursor between candidates and pick one</dd>
         </dl>
@@ -57,6 +58,7 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
   const skipbar = root.querySelector<HTMLElement>("#skipbar")!;
   const resultBox = root.querySelector<HTMLElement>("#result")!;
   const resultLineEl = root.querySelector<HTMLElement>("#result-line")!;
+  const resultTitle = root.querySelector<HTMLElement>("#result-title")!;
   const resultBefore = root.querySelector<HTMLImageElement>("#result-before")!;
   const resultAfter = root.querySelector<HTMLImageElement>("#result-after")!;
   const buttons = ["#submit", "#back", "#skip"].map((q) => root.querySelector<HTMLButtonElement>(q)!);
@@ -110,7 +112,7 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
       const byId = new Map(loaded.task.image.candidates.map((c) => [c.id, c]));
       const l = byId.get(suggestion.left_candidate_id);
       const r = byId.get(suggestion.right_candidate_id);
-      if (l && r) selection = { left: l, right: r, last: "right" };
+      if (l && r) selection = sel.suggested(l, r);
       else suggestion = null;
     }
     canvas.dataset.imageId = loaded ? String(loaded.task.image.id) : "";
@@ -153,6 +155,7 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
     resultBox.dataset.status = "queued";
     resultBox.dataset.annotationId = String(annotationId);
     resultLineEl.textContent = "waiting for the cell…";
+    resultTitle.textContent = resultHeading("queued");
     resultBefore.removeAttribute("src");
     resultAfter.removeAttribute("src");
     while (mounted && resultFor === annotationId && performance.now() - started < GIVE_UP_MS) {
@@ -165,6 +168,7 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
       }
       if (resultFor !== annotationId) return; // a newer label took the panel
       resultLineEl.textContent = resultLine(e);
+      resultTitle.textContent = resultHeading(e.status);
       resultBox.dataset.status = e.status;
       resultBox.dataset.tone = rewardTone(e);
       if (isFinal(e.status)) {
@@ -325,11 +329,12 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
     });
   }
 
-  /** Backspace: remove the last point; with none on screen, undo one submission. A held key
-   * (auto-repeat) never undoes, and the undone label's points come back on screen, so the
-   * next Backspaces remove them before another undo can happen. */
+  /** Backspace: remove the last point the user set; with none of theirs on screen (no points,
+   * or a suggestion as it came), undo one submission. A held key (auto-repeat) never undoes,
+   * and the undone label's points come back on screen (as the user's), so the next Backspaces
+   * remove them before another undo can happen. */
   async function back(repeat = false): Promise<void> {
-    if (current && !sel.isEmpty(selection)) {
+    if (current && sel.backspace(selection) === "remove") {
       selection = sel.removeLast(selection);
       if (suggestion && !sel.isComplete(selection)) say(`Image ${current.task.image.id}: ${selection.left ? "now the right point" : "click the left point"}.`);
       draw();

@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { curveSeries, learnedPolicies, metricsPath } from "./curves";
+import { curveSeries, learnedPolicies, metricLabel, metricsPath, networkLabel, summaryRows } from "./curves";
 
 describe("curveSeries", () => {
   it("groups by network in the order pn, an, critic and by metric, sorted by epoch", () => {
@@ -27,5 +27,26 @@ describe("policies", () => {
     expect(ps.map((p) => p.name)).toEqual(["learned/pa@1"]);
     expect(metricsPath("learned/pa@1")).toBe("/api/policies/learned/pa@1/metrics");
     expect(metricsPath("learned/a b@2")).toBe("/api/policies/learned/a%20b@2/metrics");
+  });
+});
+
+describe("labels for people", () => {
+  it("names networks and metrics in words, and a key nobody named without underscores", () => {
+    expect(networkLabel("pn")).toBe("Proposal network (PN)");
+    expect(networkLabel("critic_val")).toBe("Critic, validation");
+    expect(metricLabel("val_mse")).toBe("validation error (MSE)");
+    expect(metricLabel("val_top_k")).toBe("val top k");
+  });
+
+  it("leaves a shipped policy's build names out of its summary and flattens nested counts", () => {
+    const rows = summaryRows({
+      parent: "learned/rl@1", trained_as: "learned/r2p@1", trained_parent: "learned/r1p@1",
+      samples: { train: 956, val: 106 }, val_mse: 0.018750097, pn_from: null, dataset: { jobs: [3] },
+    });
+    expect(rows.map((r) => [r.label, r.value])).toEqual([
+      ["trained from", "learned/rl@1"], ["labelled samples", "train 956 · validation 106"],
+      ["validation error (MSE)", "0.01875"],
+    ]);
+    expect(JSON.stringify(rows)).not.toContain("r1p");
   });
 });

@@ -15,6 +15,19 @@ export function pct(v: number | null | undefined, digits = 1): string {
   return typeof v === "number" && Number.isFinite(v) ? `${(v * 100).toFixed(digits)}%` : "–";
 }
 
+/**
+ * A coverage (covered area over the flat area) as a fraction clamped to 0..1: the core clamps
+ * it now, but steps stored before that could read above 1 (a flat cloth seen a little larger).
+ */
+export function coverageOf(v: number | null | undefined): number | null {
+  return typeof v === "number" && Number.isFinite(v) ? Math.min(1, Math.max(0, v)) : null;
+}
+
+/** A coverage as a percentage, never above 100% ("62.6%"); missing as an en dash. */
+export function coveragePct(v: number | null | undefined, digits = 1): string {
+  return pct(coverageOf(v), digits);
+}
+
 export function num(v: number | null | undefined, digits: number): string {
   return typeof v === "number" && Number.isFinite(v) ? v.toFixed(digits) : "–";
 }

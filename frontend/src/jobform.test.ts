@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { fieldPaths, fieldsOf, FormError, type FormReader, initialText, limitText, namedFields, readValues } from "./jobform";
+import { docHtml, fieldPaths, fieldsOf, FormError, type FormReader, initialText, limitText, namedFields, readValues, refusedFields } from "./jobform";
 
 // GET /api/job-kinds' flatten schema, as the server sends it (pydantic, defaults filled in).
 const FLATTEN = {
@@ -107,5 +107,46 @@ describe("namedFields", () => {
     expect(namedFields(msg, paths)).toEqual(["trials", "fault", "fault.trial"]);
     expect(namedFields("invalid evaluate params: policies.0: unknown policy 'x'", ["policies", "seeds"])).toEqual(["policies"]);
     expect(namedFields("unknown seed list 'nope': add it first", paths)).toEqual([]);
+  });
+});
+
+describe("refusedFields", () => {
+  const flatten = fieldsOf(FLATTEN);
+  const evaluate = fieldsOf({
+    type: "object",
+    properties: {
+      policies: { items: { format: "policy", type: "string" }, minItems: 1, type: "array" },
+      fabrics: { items: { enum: ["I", "II"], type: "string" }, type: "array" },
+      seed_list: { default: "table2", type: "string" },
+      seeds: { anyOf: [{ maximum: 5000, minimum: 1, type: "integer" }, { type: "null" }], default: null },
+    },
+  });
+
+  it("marks the count a quota refuses", () => {
+    const msg = "trials 6000 is over the limit of 5000 trials per job (FLATCELL_MAX_JOB_TRIALS): queue several smaller jobs, or ask the operator to raise the limit";
+    expect(refusedFields(msg, flatten, { policy: "random", trials: 6000 })).toEqual(["trials"]);
+    const product = "2 policies × 1 fabrics × 3000 seeds = 6000 trials is over the limit of 5000 trials per job (FLATCELL_MAX_JOB_TRIALS): …";
+    expect(refusedFields(product, evaluate, {})).toEqual(["policies", "fabrics", "seeds"]);
+  });
+
+  it("marks the field holding a policy the server does not know, and an unknown seed list", () => {
+    const msg = "unknown policy 'learned/gone@3': no trained checkpoint of that name and version";
+    expect(refusedFields(msg, flatten, { policy: "learned/gone@3", trials: 1 })).toEqual(["policy"]);
+    expect(refusedFields(msg, evaluate, { policies: ["random", "learned/gone@3"] })).toEqual(["policies"]);
+    expect(refusedFields(msg, flatten, { policy: "random", trials: 1 })).toEqual([]);
+    expect(refusedFields("unknown seed list 'nope': add it first", evaluate, {})).toEqual(["seed_list"]);
+  });
+
+  it("still marks what a 422 of the schema names", () => {
+    const msg = "invalid flatten params: trials: Input should be less than or equal to 5000";
+    expect(refusedFields(msg, flatten, { trials: 6000 })).toEqual(["trials"]);
+  });
+});
+
+describe("docHtml", () => {
+  it("shows a docstring's code as code, not as backticks, and escapes the rest", () => {
+    expect(docHtml("Run a policy on `trials` seeded\n    starts")).toBe("Run a policy on <code>trials</code> seeded starts");
+    expect(docHtml("``nan``: a <NaN> velocity")).toBe("<code>nan</code>: a &#60;NaN&#62; velocity");
+    expect(docHtml("")).toBe("");
   });
 });

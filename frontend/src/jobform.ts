@@ -93,6 +93,15 @@ export function fieldsOf(schema: Schema, root: Schema = schema): FieldSpec[] {
   });
 }
 
+/**
+ * A docstring's text (a kind's or a field's description, written for Python's docs) as
+ * HTML: escaped, its ``code`` and `code` as <code>, its line breaks and indents as spaces.
+ */
+export function docHtml(text: string): string {
+  const safe = text.replace(/\s+/g, " ").trim().replace(/[&<>"']/g, (ch) => `&#${ch.charCodeAt(0)};`);
+  return safe.replace(/``([^`]+)``/g, "<code>$1</code>").replace(/`([^`]+)`/g, "<code>$1</code>");
+}
+
 /** A field's limits in words: "1–100", "> 0, ≤ 1", "1 to 16 of them". */
 export function limitText(f: FieldSpec): string {
   const parts: string[] = [];
@@ -202,6 +211,34 @@ export function namedFields(message: string, paths: string[]): string[] {
   const body = message.replace(/^invalid [\w-]+ params: /, "");
   const named = new Set(body.split("; ").map((part) => part.split(":")[0].trim()));
   return paths.filter((p) => [...named].some((n) => n === p || n.startsWith(`${p}.`)));
+}
+
+/**
+ * The fields a refusal of the job (any 4xx) is about: the ones its message names as
+ * "path: problem" (a 422 of the params' schema), the count over a quota ("trials 6000 is
+ * over the limit of 5000 trials per job"; an evaluation's policies × fabrics × seeds), an
+ * unknown seed list, and the fields holding a policy the message calls unknown or unfit.
+ */
+export function refusedFields(message: string, fields: FieldSpec[], params: Record<string, unknown>): string[] {
+  const paths = fieldPaths(fields);
+  const out = new Set(namedFields(message, paths));
+  const has = (p: string) => paths.includes(p);
+  const quota = /^(trials|count) \d+ is over the limit/.exec(message);
+  if (quota && has(quota[1])) out.add(quota[1]);
+  if (/^\d+ policies × \d+ fabrics × \d+ seeds = \d+ trials is over the limit/.test(message)) {
+    for (const p of ["seeds", "policies", "fabrics"]) if (has(p)) out.add(p);
+  }
+  if (/^unknown seed list /.test(message) && has("seed_list")) out.add("seed_list");
+  const named = [...message.matchAll(/'([^']+)'/g)].map((m) => m[1]);
+  if (/\bpolic(y|ies)\b|decision=/.test(message)) {
+    for (const f of fields) {
+      if (f.kind !== "policy" && f.kind !== "policies") continue;
+      const v = params[f.name];
+      const values = Array.isArray(v) ? v.map(String) : typeof v === "string" ? [v] : [];
+      if (values.some((x) => named.includes(x))) out.add(f.name);
+    }
+  }
+  return paths.filter((p) => out.has(p));
 }
 
 /** Every field's path, nested ones included ("fault", "fault.trial"). */

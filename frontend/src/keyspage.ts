@@ -7,6 +7,17 @@ import type { KeyCreated, KeyPublic, ListOf, Me } from "./types";
 
 const ROLES = ["demonstrator", "supervisor", "client", "admin"];
 
+/**
+ * The warning for a key made for a name that has live keys already: a second key of the same
+ * person (their labels count together), which is right when it replaces the old one and wrong
+ * when two people were given one name. Null for a new name.
+ */
+export function secondKeyWarning(name: string, others: readonly string[]): string | null {
+  if (!others.length) return null;
+  const list = others.map((p) => `fc_${p}_…`).join(", ");
+  return `${name} already has ${others.length === 1 ? "a live key" : `${others.length} live keys`} (${list}): this is one more key for the same person, and their labels count together. If it replaces the old key, revoke that one below; if it is for someone else, revoke this one and use a name of their own.`;
+}
+
 /** A key's state in the list: revoked, never used, or in use. */
 export function keyState(k: Pick<KeyPublic, "revoked_at" | "last_used_at">): "revoked" | "unused" | "live" {
   return k.revoked_at ? "revoked" : k.last_used_at ? "live" : "unused";
@@ -36,6 +47,7 @@ export function mountKeys(root: HTMLElement, me: Me, logout: () => void): () => 
         <p id="key-error" class="error" role="alert"></p>
         <div id="key-once" class="key-once" hidden>
           <p>The key for <strong id="key-once-name"></strong>: copy it now, it is shown only once.</p>
+          <p id="key-warning" class="warning" role="alert" hidden></p>
           <input id="key-once-value" type="text" readonly />
           <button id="key-copy" type="button">Copy</button>
           <button id="key-done" type="button">Done</button>
@@ -79,6 +91,9 @@ export function mountKeys(root: HTMLElement, me: Me, logout: () => void): () => 
         name: q<HTMLInputElement>("#key-name").value, role: q<HTMLSelectElement>("#key-role").value,
       });
       q("#key-once-name").textContent = `${made.annotator.name} (${made.annotator.role})`;
+      const warning = secondKeyWarning(made.annotator.name, made.other_live_keys ?? []);
+      q("#key-warning").textContent = warning ?? "";
+      q("#key-warning").hidden = warning === null;
       onceValue.value = made.key;
       once.hidden = false;
       onceValue.select();

@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { type Execution, isFinal, pollDelay, resultLine, rewardTone, suggestionState } from "./labelresult";
+import { type Execution, isFinal, pollDelay, resultHeading, resultLine, rewardTone, suggestionState } from "./labelresult";
 
 const base: Execution = {
   annotation_id: 7,
@@ -53,5 +53,15 @@ describe("a suggestion's state", () => {
     expect(suggestionState(s, 1, 2)).toContain("Enter accepts");
     expect(suggestionState(s, 1, 5)).toContain("1 of 2");
     expect(suggestionState(null, 1, 2)).toBe("");
+  });
+});
+
+describe("the result panel's title", () => {
+  it("says executed only once the label was, and where it stands before", () => {
+    expect(resultHeading("queued")).toBe("Your last label: waiting for the cell");
+    expect(resultHeading("running")).toBe("Your last label: on the cell now");
+    expect(resultHeading("done")).toBe("Your last label, executed");
+    expect(resultHeading("failed")).toBe("Your last label: not executed");
+    expect(resultHeading("cancelled")).toBe("Your last label: not executed");
   });
 });

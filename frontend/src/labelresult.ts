@@ -1,6 +1,7 @@
 // The executed result of the last label (annotate page): what the pull did on the simulated
 // cell from the image's start. Polled, never awaited by the labelling loop.
 
+import { coveragePct } from "./html";
 import type { ExecutionPublic, Suggestion } from "./types";
 
 export type { Suggestion };
@@ -21,7 +22,7 @@ export function pollDelay(elapsedMs: number): number {
   return elapsedMs < 10_000 ? POLL_MS : 2000;
 }
 
-const pc = (v: number | null) => (v === null ? "–" : `${Math.round(v * 100)}%`);
+const pc = (v: number | null) => coveragePct(v, 0); // never above 100%
 
 /** One line: "coverage 64% → 91% · reward +0.75", or where it stands. */
 export function resultLine(e: Execution): string {
@@ -34,6 +35,14 @@ export function resultLine(e: Execution): string {
   }
   const r = e.reward === null ? "–" : `${e.reward >= 0 ? "+" : ""}${e.reward.toFixed(2)}`;
   return `image ${e.image_id}: coverage ${pc(e.coverage_before)} → ${pc(e.coverage_after)} · reward ${r}`;
+}
+
+/** The result panel's title: "executed" only once it was (before that, where it stands). */
+export function resultHeading(status: ExecutionStatus): string {
+  if (status === "queued") return "Your last label: waiting for the cell";
+  if (status === "running") return "Your last label: on the cell now";
+  if (status === "done") return "Your last label, executed";
+  return "Your last label: not executed";
 }
 
 /** The reward's tone for styling: good (≥ 0.5), some (> 0), bad. */

@@ -3,15 +3,15 @@
 import { ApiError, getJson, postJson } from "./api";
 import { errorMessage, esc } from "./html";
 import {
-  type FieldSpec, fieldPaths, fieldsOf, FormError, initialText, limitText, namedFields, readValues,
+  docHtml, type FieldSpec, fieldsOf, FormError, initialText, limitText, readValues, refusedFields,
 } from "./jobform";
 import type { JobKind, JobPublic, ListOf, PolicyPublic } from "./types";
 
 function fieldHtml(f: FieldSpec, path: string, policies: string[]): string {
   const id = `jf-${path.replace(/\./g, "-")}`;
-  const hint = [limitText(f), f.description].filter(Boolean).join(" · ");
+  const hint = [esc(limitText(f)), docHtml(f.description)].filter(Boolean).join(" · ");
   const label = `<span class="jf-name">${esc(f.name)}${f.required ? " *" : ""}</span>`;
-  const hintHtml = hint ? `<small class="jf-hint">${esc(hint)}</small>` : "";
+  const hintHtml = hint ? `<small class="jf-hint">${hint}</small>` : "";
   const attrs = `id="${id}" name="${esc(path)}" data-path="${esc(path)}"`;
   const group = (options: string[], chosen: unknown) => {
     const on = new Set(Array.isArray(chosen) ? chosen.map(String) : []);
@@ -117,7 +117,7 @@ export class NewJob {
   private showKind(): void {
     const kind = this.kinds.find((k) => k.kind === this.el.kind.value);
     this.fields = kind ? fieldsOf(kind.params_schema) : [];
-    this.el.desc.textContent = kind?.description ?? "";
+    this.el.desc.innerHTML = docHtml(kind?.description ?? "");
     this.el.fields.innerHTML = this.fields.map((f) => fieldHtml(f, f.name, this.policies)).join("");
     this.el.error.textContent = "";
   }
@@ -151,8 +151,8 @@ export class NewJob {
     } catch (e) {
       const msg = errorMessage(e);
       this.el.error.textContent = msg;
-      if (e instanceof ApiError && e.status === 422) {
-        for (const p of namedFields(msg, fieldPaths(this.fields))) {
+      if (e instanceof ApiError && e.status >= 400 && e.status < 500) {
+        for (const p of refusedFields(msg, this.fields, params)) {
           this.el.fields.querySelector(`[data-path="${CSS.escape(p)}"]`)?.closest(".jf-field")?.classList.add("invalid");
         }
       }

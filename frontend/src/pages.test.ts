@@ -1,5 +1,5 @@
 import { describe, expect, it } from "vitest";
-import { keyRow, keyState } from "./keyspage";
+import { keyRow, keyState, secondKeyWarning } from "./keyspage";
 import { reviewQuery } from "./review";
 import { forbiddenText, navHtml, route } from "./routes";
 
@@ -35,5 +35,15 @@ describe("the supervisors' and admins' pages", () => {
     expect(keyRow(k)).toContain("never");
     expect(keyRow(k)).toContain('class="revoke"');
     expect(keyRow({ ...k, revoked_at: "2026-01-02T00:00:00+00:00" })).not.toContain('class="revoke"');
+  });
+});
+
+describe("a second key for a name", () => {
+  it("is said out loud, with the live keys it joins", () => {
+    expect(secondKeyWarning("alex", [])).toBeNull();
+    const w = secondKeyWarning("alex", ["ab12cd34"])!;
+    expect(w).toContain("alex already has a live key (fc_ab12cd34_…)");
+    expect(w).toContain("revoke");
+    expect(secondKeyWarning("alex", ["a", "b"])).toContain("2 live keys (fc_a_…, fc_b_…)");
   });
 });

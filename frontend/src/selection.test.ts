@@ -48,4 +48,17 @@ describe("snapping", () => {
     expect(sel.step(grid, grid[0], 0, 1).id).toBe(2);
     expect(sel.step(grid, grid[0], -1, 0).id).toBe(1); // nothing further left: stays
   });
+
+  it("leaves a suggestion whole to Backspace (undo), until the user sets a point of their own", () => {
+    const s = sel.suggested(grid[0], grid[3]);
+    expect(sel.isComplete(s)).toBe(true);
+    expect(sel.backspace(s)).toBe("undo"); // one press undoes the last submission
+    expect(sel.backspace(sel.empty)).toBe("undo");
+    const moved = sel.click(s, grid, 11, 29); // replaces the nearer point: the pair is the user's
+    expect(moved.left?.id).toBe(2);
+    expect(moved.suggested).toBeUndefined();
+    expect(sel.backspace(moved)).toBe("remove");
+    expect(sel.removeLast(moved).left).toBeNull(); // the point just set goes first
+    expect(sel.backspace(sel.pick(s, grid[2]))).toBe("remove"); // a keyboard pick too
+  });
 });

@@ -5,9 +5,26 @@ export interface Selection {
   left: Candidate | null;
   right: Candidate | null;
   last: Side | null; // the side set most recently, removed first
+  /** the pair is a policy's suggestion, untouched: nothing of it was clicked yet */
+  suggested?: boolean;
 }
 
 export const empty: Selection = { left: null, right: null, last: null };
+
+/** A suggested pair as the selection it starts with: both points, none of them the user's. */
+export function suggested(left: Candidate, right: Candidate): Selection {
+  return { left, right, last: null, suggested: true };
+}
+
+/**
+ * What Backspace does to a selection: remove the point set last, or (with no points of the
+ * user's own on screen: none at all, or a suggestion left as it came) undo the last
+ * submission. A suggestion is the policy's, not a point the user set, so Backspace does not
+ * take it apart point by point.
+ */
+export function backspace(sel: Selection): "remove" | "undo" {
+  return isEmpty(sel) || sel.suggested ? "undo" : "remove";
+}
 
 export function nearest(
   candidates: readonly Candidate[],
@@ -29,7 +46,8 @@ export function nearest(
 }
 
 function set(sel: Selection, c: Candidate): Selection {
-  return c.side === "left" ? { ...sel, left: c, last: "left" } : { ...sel, right: c, last: "right" };
+  const { suggested: _s, ...own } = sel; // a point set by the user: the pair is theirs now
+  return c.side === "left" ? { ...own, left: c, last: "left" } : { ...own, right: c, last: "right" };
 }
 
 /** First click picks the left point, the second the right; later clicks move the nearer side. */

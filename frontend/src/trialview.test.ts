@@ -1,5 +1,6 @@
 import { describe, expect, it } from "vitest";
-import { liveTotals, StepCache, stepFromEvent } from "./trialview";
+import { coveragePct } from "./html";
+import { hasTrials, liveTotals, noTrialsText, StepCache, stepFromEvent, stepHtml } from "./trialview";
 import type { StepEvent, StepPublic } from "./types";
 
 function step(id: number, index: number): StepPublic {
@@ -57,5 +58,29 @@ describe("liveTotals", () => {
   it("trusts the stored row once the trial is done", () => {
     const done = { ...trial, status: "done", operations: 2, final_coverage: 0.81 };
     expect(liveTotals(done, steps)).toEqual({ operations: 2, coverage: 0.81 });
+  });
+});
+
+describe("coverage on screen", () => {
+  it("is never above 100%, for steps stored before the core clamped it", () => {
+    expect(coveragePct(1.008)).toBe("100.0%");
+    expect(coveragePct(0.626)).toBe("62.6%");
+    expect(coveragePct(-0.01)).toBe("0.0%");
+    expect(coveragePct(null)).toBe("–");
+    const html = stepHtml({ ...step(1, 0), coverage_before: 0.626, coverage_after: 1.008 }, 256);
+    expect(html).toContain("62.6% → 100.0%");
+    expect(html).not.toContain("100.8%");
+  });
+});
+
+describe("kinds without trials", () => {
+  it("gets a line saying what the job does instead of an empty trials table", () => {
+    expect(hasTrials("flatten")).toBe(true);
+    expect(hasTrials("evaluate")).toBe(true);
+    expect(hasTrials("some-new-kind")).toBe(true); // shown with its trials until named here
+    expect(hasTrials("generate")).toBe(false);
+    expect(hasTrials("train")).toBe(false);
+    expect(noTrialsText({ id: 4, kind: "generate" })).toBe(
+      "Job 4 (generate) runs no trials: it renders simulated fabrics into the labelling queue.");
   });
 });

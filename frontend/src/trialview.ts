@@ -4,7 +4,7 @@ import type { Chart } from "chart.js";
 import { getJson } from "./api";
 import { colour, lineChart } from "./charts";
 import { openStream } from "./events";
-import { errorMessage, esc, num, pct } from "./html";
+import { coverageOf, coveragePct, errorMessage, esc, num } from "./html";
 import { isActive, progressText } from "./jobs";
 import { drawStepImage } from "./stepdraw";
 import type { JobPublic, ListOf, ProgressEvent, StepEvent, StepPublic, TrialPublic, TrialWithSteps, UiConfig } from "./types";
@@ -49,6 +49,26 @@ export function stepFromEvent(ev: StepEvent): { trialId: number; step: StepPubli
   return { trialId: trial_id, step: { ...rest, id: rest.id ?? step_id } };
 }
 
+/** What a job of a kind without trials does instead (the panel says so in place of an empty
+ * trials table); a kind not named here is shown with its trials. */
+const NO_TRIALS: Record<string, string> = {
+  generate: "it renders simulated fabrics into the labelling queue",
+  "label-oracle": "it renders simulated fabrics and the simulation oracle labels them",
+  train: "it trains a policy: its losses are under Training curves once it ends",
+  rl: "it trains a policy from collect jobs' trials: its curves are under Training curves",
+  "execute-label": "it executes one demonstrator's label on the simulated cell",
+};
+
+/** Whether jobs of this kind run trials (a trials table is worth showing). */
+export function hasTrials(kind: string): boolean {
+  return !(kind in NO_TRIALS);
+}
+
+/** The panel's line for a job without trials. */
+export function noTrialsText(job: Pick<JobPublic, "id" | "kind">): string {
+  return `Job ${job.id} (${job.kind}) runs no trials: ${NO_TRIALS[job.kind] ?? "nothing to show here"}.`;
+}
+
 function successText(t: TrialPublic): string {
   return t.success === null ? "–" : t.success ? "yes" : "no";
 }
@@ -67,7 +87,7 @@ function trialRow(t: TrialPublic, shown: boolean, steps: StepPublic[]): string {
   return `<tr data-trial-id="${esc(t.id)}" data-status="${esc(t.status)}"${shown ? ' class="selected"' : ""}>
     <td class="trial-id" title="trial ${esc(t.index + 1)} of this job">${esc(t.id)}</td><td>${esc(t.policy)}</td><td>${esc(t.fabric)}</td><td>${esc(t.tier)}</td>
     <td>${esc(t.seed)}</td><td class="status">${esc(t.status)}</td><td class="operations">${esc(live.operations)}</td>
-    <td class="coverage">${pct(t.initial_coverage)} → ${pct(live.coverage)}</td>
+    <td class="coverage">${coveragePct(t.initial_coverage)} → ${coveragePct(live.coverage)}</td>
     <td class="success" data-success="${esc(t.success)}">${successText(t)}</td></tr>`;
 }
 
@@ -83,7 +103,7 @@ export function stepHtml(s: StepPublic, imagePx: number): string {
     <div class="step-images"><figure>${canvas("before")}<figcaption>before</figcaption></figure>${after}</div>
     <dl class="step-facts">
       <dt>Operation</dt><dd class="index">${esc(s.index)} <span class="step-status">${esc(s.status)}</span></dd>
-      <dt>Coverage</dt><dd class="coverage">${pct(s.coverage_before)} → ${pct(s.coverage_after)}</dd>
+      <dt>Coverage</dt><dd class="coverage">${coveragePct(s.coverage_before)} → ${coveragePct(s.coverage_after)}</dd>
       <dt>Reward</dt><dd class="reward">${num(s.reward, 3)}</dd>
       <dt>Peak force</dt><dd class="force">${s.peak_force_n === null ? "–" : `${num(s.peak_force_n, 1)} N`}</dd>
       <dt>Stop</dt><dd class="stop-reason">${esc(s.stop_reason)}</dd>
@@ -156,6 +176,10 @@ export class TrialView {
     this.el.detail.addEventListener("click", (ev) => {
       const b = (ev.target as HTMLElement).closest<HTMLButtonElement>("button.replay, button.replay-trial");
       if (!b || this.shown === null) return;
+      // The panel stays on the trial being replayed: following a live job would move it on
+      // to the next trial (and its buttons) within seconds. "Follow live" comes back.
+      this.following = false;
+      this.showHeader();
       this.onReplay(this.shown, b.classList.contains("replay") ? Number(b.dataset.stepIndex) : null);
     });
     this.setJob(null);
@@ -183,11 +207,16 @@ export class TrialView {
     this.destroyChart();
     this.stepEls.clear();
     this.showHeader();
+    this.el.wrap.hidden = !!job && !hasTrials(job.kind);
     if (!job) {
       this.el.detail.innerHTML = `<p class="muted" id="trial-empty">No job selected</p>`;
       return;
     }
     if (isActive(job)) this.follow();
+    if (!hasTrials(job.kind)) {
+      this.el.detail.innerHTML = `<p class="muted" id="trial-empty">${esc(noTrialsText(job))}</p>`;
+      return;
+    }
     void this.loadTrials(gen);
   }
 
@@ -292,7 +321,7 @@ export class TrialView {
 
   private async loadTrials(gen: number): Promise<void> {
     const job = this.job;
-    if (!job) return;
+    if (!job || !hasTrials(job.kind)) return;
     try {
       const res = await getJson<ListOf<TrialPublic>>(`/api/jobs/${job.id}/trials`);
       if (gen !== this.gen) return;
@@ -381,7 +410,7 @@ export class TrialView {
       : `Trial id ${id}`;
     const live = trial ? liveTotals(trial, steps) : null;
     detail.querySelector(".trial-outcome")!.textContent = trial && live
-      ? `${trial.status} · ${live.operations} ops · ${pct(trial.initial_coverage)} → ${pct(live.coverage)}${trial.success === null ? "" : trial.success ? " · success" : " · no success"}`
+      ? `${trial.status} · ${live.operations} ops · ${coveragePct(trial.initial_coverage)} → ${coveragePct(live.coverage)}${trial.success === null ? "" : trial.success ? " · success" : " · no success"}`
       : "";
     detail.querySelector<HTMLElement>("#replay-trial")!.hidden = !steps.some((s) => s.replay);
     this.renderSteps(steps);
@@ -412,8 +441,8 @@ export class TrialView {
 
   private renderChart(trial: TrialPublic | undefined, steps: StepPublic[]): void {
     const coverage = [
-      ...(trial ? [{ x: 0, y: trial.initial_coverage * 100 }] : []),
-      ...steps.filter((s) => s.coverage_after !== null).map((s) => ({ x: s.index + 1, y: s.coverage_after! * 100 })),
+      ...(trial ? [{ x: 0, y: coverageOf(trial.initial_coverage)! * 100 }] : []),
+      ...steps.filter((s) => s.coverage_after !== null).map((s) => ({ x: s.index + 1, y: coverageOf(s.coverage_after)! * 100 })),
     ];
     const reward = steps.filter((s) => s.reward !== null).map((s) => ({ x: s.index + 1, y: s.reward! }));
     if (this.chart) {

@@ -23,7 +23,10 @@ describe("upload results", () => {
     expect([added.outcome, dup.outcome, bad.outcome, lost.outcome]).toEqual(["added", "duplicate", "refused", "refused"]);
     expect(resultText(added)).toBe("added as image 12");
     expect(resultText(dup)).toBe("already there (image 7)");
-    expect(resultText(bad)).toBe("refused: notes.txt: not a PNG, JPEG or BMP image");
+    expect(resultText(bad)).toBe("refused: not a PNG, JPEG or BMP image"); // its line names the file
+    const quoted = resultOf("odd name.png", new ApiError(422, "'odd name.png': the fabric region gives no left candidates"));
+    expect(resultText(quoted)).toBe("refused: the fabric region gives no left candidates");
+    expect(resultText(resultOf("x.png", new ApiError(413, "x.png is over 20 MB")))).toBe("refused: x.png is over 20 MB");
     expect(resultText(lost)).toBe("refused: not sent: Failed to fetch");
     expect(tally([added, dup, bad, lost])).toEqual({ added: 1, duplicate: 1, refused: 2 });
   });

@@ -21,10 +21,21 @@ export function resultText(r: FileResult): string {
   return `refused: ${r.detail}`;
 }
 
+/**
+ * The server's reason without the file's name in front: each file is sent alone and its line
+ * already starts with its name, so "notes.txt: not an image" reads as "not an image".
+ */
+export function withoutName(name: string, detail: string): string {
+  for (const lead of [`${name}: `, `'${name}': `, `"${name}": `]) {
+    if (detail.startsWith(lead)) return detail.slice(lead.length);
+  }
+  return detail;
+}
+
 /** A file's result from the server's answer to its upload (or the error it raised). */
 export function resultOf(name: string, answer: ListOf<UploadedImage> | unknown): FileResult {
   if (answer instanceof Error) {
-    const detail = answer instanceof ApiError ? answer.message : `not sent: ${answer.message}`;
+    const detail = answer instanceof ApiError ? withoutName(name, answer.message) : `not sent: ${answer.message}`;
     return { name, outcome: "refused", imageId: null, detail };
   }
   const img = (answer as ListOf<UploadedImage>).data?.[0];

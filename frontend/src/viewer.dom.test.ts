@@ -3,7 +3,7 @@ import type { WorkerPublic } from "./types";
 import { NO_VIEWER, Viewer, viewerSrc } from "./viewer";
 
 function w(id: string, job_id: number | null): WorkerPublic {
-  return { id, host: "cell", pid: 1, started_at: "", heartbeat_at: "", job_id, viewer_url: null, viewer_path: `/viewer/${id}/`, alive: true };
+  return { id, host: "cell", pid: 1, started_at: "", heartbeat_at: "", job_id, job_internal: false, viewer_url: null, viewer_path: `/viewer/${id}/`, alive: true };
 }
 
 function json(body: unknown, status = 200): Response {

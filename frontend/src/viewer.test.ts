@@ -4,7 +4,7 @@ import type { WorkerPublic } from "./types";
 
 function w(id: string, over: Partial<WorkerPublic> = {}): WorkerPublic {
   return {
-    id, host: "cell", pid: 1, started_at: "2025-01-01T00:00:00+00:00", heartbeat_at: "2025-01-01T00:00:00+00:00", job_id: null,
+    id, host: "cell", pid: 1, started_at: "2025-01-01T00:00:00+00:00", heartbeat_at: "2025-01-01T00:00:00+00:00", job_id: null, job_internal: false,
     viewer_url: `http://cell:7000/`, viewer_path: `/viewer/${id}/`, alive: true, ...over,
   };
 }
@@ -38,6 +38,8 @@ describe("labels", () => {
   it("names the worker and its job", () => {
     expect(workerLabel(w("b", { job_id: 7 }))).toBe("Worker b (running job 7)");
     expect(workerLabel(w("a"))).toBe("Worker a (idle)");
+    // an executed label's job is not in the jobs table: no job number to look for there
+    expect(workerLabel(w("c", { job_id: 57, job_internal: true }))).toBe("Worker c (executing a demonstrator's label)");
     expect(workerLabel(null)).toBe(NO_VIEWER);
     expect(replayLabel(5, 2)).toBe("Replaying trial 5 step 2");
     expect(replayLabel(5, null)).toBe("Replaying trial 5");

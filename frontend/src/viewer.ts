@@ -42,9 +42,12 @@ export function chooseWorker(
   );
 }
 
+/** A worker and what it does; a job the jobs table does not list (an executed label, queued
+ * by flatcell itself) is named by what it does, not by an id the supervisor cannot find. */
 export function workerLabel(w: WorkerPublic | null): string {
   if (!w) return NO_VIEWER;
-  return w.job_id !== null ? `Worker ${w.id} (running job ${w.job_id})` : `Worker ${w.id} (idle)`;
+  if (w.job_id === null) return `Worker ${w.id} (idle)`;
+  return w.job_internal ? `Worker ${w.id} (executing a demonstrator's label)` : `Worker ${w.id} (running job ${w.job_id})`;
 }
 
 export function replayLabel(trialId: number, stepIndex: number | null): string {

@@ -1,0 +1,89 @@
+import { afterEach, describe, expect, it, vi } from "vitest";
+import type { StreamOptions } from "./events";
+import type { JobPublic, StepPublic, TrialPublic, UiConfig } from "./types";
+
+// The job's event stream, driven by the test.
+const streams: StreamOptions[] = [];
+vi.mock("./events", () => ({
+  openStream: (_path: string, opts: StreamOptions) => {
+    streams.push(opts);
+    return () => undefined;
+  },
+}));
+vi.mock("./charts", () => ({ colour: () => "#fff", lineChart: () => null }));
+vi.mock("./stepdraw", () => ({ drawStepImage: async () => undefined }));
+
+const { TrialView } = await import("./trialview");
+
+const cfg = { image_size: 256 } as UiConfig;
+
+function job(over: Partial<JobPublic> = {}): JobPublic {
+  return {
+    id: 5, kind: "flatten", params: {}, status: "running", priority: 0, created_at: "", started_at: null,
+    finished_at: null, progress_done: 0, progress_total: 3, error: null, cancel_requested: false, worker_id: "w",
+    result: null, parent_id: null, ...over,
+  } as JobPublic;
+}
+
+function trial(id: number, index: number): TrialPublic {
+  return {
+    id, job_id: 5, index, policy: "random", policy_version: "1", fabric: "I", tier: "buckles", seed: index,
+    status: "running", success: null, operations: 0, initial_coverage: 0.6, final_coverage: null,
+  };
+}
+
+function step(id: number): StepPublic {
+  return {
+    id, index: 0, status: "ok", coverage_before: 0.6, coverage_after: 0.7, action_px: [1, 2, 3, 4], action_table_m: null,
+    noise_px: null, reward: 0.2, peak_force_n: 2, travel_m: 0.1, stop_reason: "force", error: null, timings_s: null,
+    before_url: `/b${id}.png`, after_url: `/a${id}.png`, replay: true,
+  };
+}
+
+function json(body: unknown): Response {
+  return new Response(JSON.stringify(body), { status: 200, headers: { "content-type": "application/json" } });
+}
+
+const settle = () => new Promise((r) => setTimeout(r, 60));
+
+describe("TrialView following a live job", () => {
+  afterEach(() => {
+    vi.unstubAllGlobals();
+    streams.length = 0;
+  });
+
+  it("stays on the trial a replay was asked for, instead of moving on to the next live one", async () => {
+    let trials = [trial(11, 0)];
+    vi.stubGlobal("fetch", async (url: string) => {
+      if (url.endsWith("/trials")) return json({ data: trials, count: trials.length });
+      const id = Number(url.split("/").pop());
+      return json({ ...trials.find((t) => t.id === id), steps: [] });
+    });
+    const section = document.createElement("section");
+    document.body.append(section);
+    const replays: [number, number | null][] = [];
+    const view = new TrialView(section, cfg, (t, s) => replays.push([t, s]));
+    view.setJob(job());
+    const stream = streams[0];
+    stream.onEvent!("step", { ...step(1), trial_id: 11, trial_index: 0, step_id: 1 });
+    await settle();
+    const detail = section.querySelector<HTMLElement>("#trial-detail")!;
+    expect(detail.dataset.trial).toBe("11");
+    const whole = section.querySelector<HTMLButtonElement>("#replay-trial")!;
+    expect(whole.hidden).toBe(false);
+    expect(section.querySelector<HTMLButtonElement>("#follow")!.hidden).toBe(true); // following
+
+    whole.click();
+    expect(replays).toEqual([[11, null]]);
+    expect(section.querySelector<HTMLButtonElement>("#follow")!.hidden).toBe(false); // "Follow live" is offered
+
+    // The next trial starts: the panel keeps the replayed trial and its button.
+    trials = [trial(11, 0), trial(12, 1)];
+    stream.onEvent!("step", { ...step(2), trial_id: 12, trial_index: 1, step_id: 2 });
+    await settle();
+    expect(detail.dataset.trial).toBe("11");
+    expect(section.querySelector<HTMLButtonElement>("#replay-trial")!.hidden).toBe(false);
+    view.destroy();
+    section.remove();
+  });
+});
