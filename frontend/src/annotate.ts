@@ -4,6 +4,7 @@ import { headerHtml } from "./html";
 import { actionFor, type Mode, SKIP_REASONS } from "./keys";
 import { type Execution, GIVE_UP_MS, isFinal, pollDelay, resultHeading, resultLine, rewardTone, type Suggestion, suggestionState } from "./labelresult";
 import * as sel from "./selection";
+import { applyOutlineShown, outlineShown, outlineSvg, refusalText, setOutlineShown } from "./outline";
 import { css } from "./stepdraw";
 import type { AnnotationPublic, Candidate, Me, NextResponse, Progress, Task, UiConfig, UndoResponse } from "./types";
 
@@ -22,10 +23,12 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
   root.innerHTML = `
     ${headerHtml(me, "annotate", nav, `<span id="counts" class="counts"></span>`)}
     <main class="annotate">
-      <canvas id="view" width="${side}" height="${side}" tabindex="0" aria-label="fabric image"></canvas>
+      <div class="view-wrap"><canvas id="view" width="${side}" height="${side}" tabindex="0" aria-label="fabric image"></canvas></div>
       <aside>
         <p class="hint" id="arms">Left arm: green points, left of the dashed line · right arm: red, right of it. A good pair sits on flat cloth either side of the worst fold, so pulling apart opens it.</p>
         <p id="status" role="status">Loading…</p>
+        <p id="refusal" class="warning" role="alert" hidden></p>
+        <label class="outline-toggle"><input type="checkbox" id="outline-toggle"${outlineShown() ? " checked" : ""} /> fabric outline (O): the mask perception found</label>
         <div id="skipbar" hidden>
           <p>Skip because:</p>
           <ol>${SKIP_REASONS.map((r, i) => `<li><button type="button" data-reason="${i}">${i + 1} ${r}</button></li>`).join("")}</ol>
@@ -46,12 +49,16 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
           <dt>Enter</dt><dd>submit and go to the next image</dd>
           <dt>Dashed rings</dt><dd>a policy's suggested pair, already picked: Enter accepts it, a click replaces the nearer point</dd>
           <dt>Backspace</dt><dd>remove the last point you set; with none of yours on screen (no points, or a suggestion as it came), undo the last submission (its points come back)</dd>
+          <dt>O</dt><dd>show or hide the fabric outline (blue, dashed): where it misses the cloth, perception is wrong; skip the image as unclear</dd>
           <dt>S</dt><dd>skip with a reason</dd>
           <dt>Arrows, Space</dt><dd>move the cursor between candidates and pick one</dd>
         </dl>
       </aside>
     </main>`;
   const canvas = root.querySelector<HTMLCanvasElement>("#view")!;
+  const viewWrap = root.querySelector<HTMLElement>(".view-wrap")!;
+  const refusalEl = root.querySelector<HTMLElement>("#refusal")!;
+  const outlineToggle = root.querySelector<HTMLInputElement>("#outline-toggle")!;
   const ctx = canvas.getContext("2d")!;
   const status = root.querySelector<HTMLElement>("#status")!;
   const counts = root.querySelector<HTMLElement>("#counts")!;
@@ -116,6 +123,7 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
       else suggestion = null;
     }
     canvas.dataset.imageId = loaded ? String(loaded.task.image.id) : "";
+    showOutline(loaded);
     canvas.dataset.suggested = suggestion ? "true" : "";
     for (const b of buttons) b.disabled = !loaded && b.id !== "back";
     window.clearTimeout(emptyTimer);
@@ -125,6 +133,21 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
     } else if (suggestion) say(suggestionState(suggestion, selection.left?.id ?? null, selection.right?.id ?? null));
     else say(`Image ${loaded.task.image.id}: click the left point.`);
     draw();
+  }
+
+  /** The image's mask outline over the canvas, and perception's refusal when there is one. */
+  function showOutline(loaded: Loaded | null): void {
+    viewWrap.querySelector("svg.outline")?.remove();
+    const image = loaded?.task.image;
+    if (image) viewWrap.insertAdjacentHTML("beforeend", outlineSvg(image.outline, image.width, image.height, outlineToggle.checked));
+    refusalEl.textContent = refusalText(image?.refusal);
+    refusalEl.hidden = !image?.refusal;
+  }
+
+  function toggleOutline(shown: boolean): void {
+    outlineToggle.checked = shown;
+    setOutlineShown(shown);
+    applyOutlineShown(viewWrap, shown);
   }
 
   /** With nothing left: ask again now and then (a generate job may have added images). */
@@ -397,6 +420,9 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
       case "skip":
         if (current) setMode("skip");
         break;
+      case "outline":
+        toggleOutline(!outlineToggle.checked);
+        break;
       case "cancel":
         setMode("label");
         break;
@@ -422,6 +448,10 @@ export function mountAnnotate(root: HTMLElement, me: Me, cfg: UiConfig, logout: 
   };
   document.addEventListener("keydown", onKey);
 
+  outlineToggle.addEventListener("change", () => {
+    toggleOutline(outlineToggle.checked);
+    canvas.focus(); // the keys (Enter, Backspace, Space) are the image's again
+  });
   root.querySelector("#submit")!.addEventListener("click", () => void submit());
   root.querySelector("#back")!.addEventListener("click", () => void back());
   root.querySelector("#skip")!.addEventListener("click", () => current && setMode("skip"));

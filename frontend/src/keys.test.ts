@@ -7,6 +7,8 @@ describe("keyboard map", () => {
     expect(actionFor("Backspace", "label")).toEqual({ type: "back" });
     expect(actionFor("s", "label")).toEqual({ type: "skip" });
     expect(actionFor("S", "label")).toEqual({ type: "skip" });
+    expect(actionFor("o", "label")).toEqual({ type: "outline" });
+    expect(actionFor("O", "skip")).toBeNull(); // in the skip choice only reasons and Esc
     expect(actionFor(" ", "label")).toEqual({ type: "pick" });
     expect(actionFor("ArrowUp", "label")).toEqual({ type: "move", dx: 0, dy: -1 });
     expect(actionFor("x", "label")).toBeNull();

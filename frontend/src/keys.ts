@@ -4,6 +4,7 @@ export type Action =
   | { type: "submit" }
   | { type: "back" } // remove the last point, or undo the last submission
   | { type: "skip" } // open the skip-reason choice
+  | { type: "outline" } // show or hide the fabric mask's outline
   | { type: "reason"; index: number }
   | { type: "cancel" }
   | { type: "move"; dx: number; dy: number }
@@ -30,6 +31,7 @@ export function actionFor(key: string, mode: Mode): Action | null {
   if (key === "Enter") return { type: "submit" };
   if (key === "Backspace") return { type: "back" };
   if (key === "s" || key === "S") return { type: "skip" };
+  if (key === "o" || key === "O") return { type: "outline" };
   if (key === " " || key === "Spacebar") return { type: "pick" };
   const m = MOVES[key];
   if (m) return { type: "move", dx: m[0], dy: m[1] };

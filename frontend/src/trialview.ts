@@ -6,6 +6,7 @@ import { colour, lineChart } from "./charts";
 import { openStream } from "./events";
 import { coverageOf, coveragePct, errorMessage, esc, num } from "./html";
 import { isActive, progressText } from "./jobs";
+import { applyOutlineShown, outlineShown, outlineSvg, refusalText, setOutlineShown } from "./outline";
 import { drawStepImage } from "./stepdraw";
 import type { JobPublic, ListOf, ProgressEvent, StepEvent, StepPublic, TrialPublic, TrialWithSteps, UiConfig } from "./types";
 
@@ -100,7 +101,7 @@ export function stepHtml(s: StepPublic, imagePx: number): string {
         <p>stop: <span class="stop-reason">${esc(s.stop_reason)}</span></p>
         ${s.error ? `<p class="step-error">${esc(s.error)}</p>` : ""}</div><figcaption>no after image</figcaption></figure>`;
   return `<div class="step" data-step-id="${esc(s.id)}" data-index="${esc(s.index)}" data-status="${esc(s.status)}">
-    <div class="step-images"><figure>${canvas("before")}<figcaption>before</figcaption></figure>${after}</div>
+    <div class="step-images"><figure><div class="img-wrap">${canvas("before")}${outlineSvg(s.outline, imagePx, imagePx)}</div><figcaption>before</figcaption></figure>${after}</div>
     <dl class="step-facts">
       <dt>Operation</dt><dd class="index">${esc(s.index)} <span class="step-status">${esc(s.status)}</span></dd>
       <dt>Coverage</dt><dd class="coverage">${coveragePct(s.coverage_before)} → ${coveragePct(s.coverage_after)}</dd>
@@ -108,6 +109,7 @@ export function stepHtml(s: StepPublic, imagePx: number): string {
       <dt>Peak force</dt><dd class="force">${s.peak_force_n === null ? "–" : `${num(s.peak_force_n, 1)} N`}</dd>
       <dt>Stop</dt><dd class="stop-reason">${esc(s.stop_reason)}</dd>
       ${s.error && s.after_url ? `<dt>Error</dt><dd class="step-error">${esc(s.error)}</dd>` : ""}
+      ${s.refusal ? `<dt>Refused</dt><dd class="step-refusal warning" title="perception would not act on the after image: the trial stopped there">${esc(s.refusal)}</dd>` : ""}
     </dl>
     ${s.replay ? `<button type="button" class="replay" data-step-id="${esc(s.id)}" data-step-index="${esc(s.index)}">Replay in 3D</button>` : ""}
   </div>`;
@@ -172,6 +174,12 @@ export class TrialView {
       this.following = true;
       this.shown = this.cache.newestTrial() ?? this.lastTrial();
       this.render();
+    });
+    this.el.detail.addEventListener("change", (ev) => {
+      const t = ev.target as HTMLInputElement;
+      if (!t.classList.contains("trial-outline")) return;
+      setOutlineShown(t.checked);
+      applyOutlineShown(this.el.detail, t.checked);
     });
     this.el.detail.addEventListener("click", (ev) => {
       const b = (ev.target as HTMLElement).closest<HTMLButtonElement>("button.replay, button.replay-trial");
@@ -397,9 +405,11 @@ export class TrialView {
         <div class="trial-head">
           <h3 class="trial-title"></h3>
           <span class="trial-outcome"></span>
+          <label class="outline-toggle" title="the fabric mask perception found, on each before image"><input type="checkbox" class="trial-outline"${outlineShown() ? " checked" : ""} /> outline</label>
           <button type="button" class="replay-trial" id="replay-trial" hidden>Replay whole trial</button>
         </div>
         <p class="trial-error error"></p>
+        <p class="trial-refusal warning" hidden></p>
         <div class="chart-box trial-chart"><canvas id="trial-chart"></canvas></div>
         <div id="steps" class="steps"></div>`;
     }
@@ -413,6 +423,9 @@ export class TrialView {
       ? `${trial.status} · ${live.operations} ops · ${coveragePct(trial.initial_coverage)} → ${coveragePct(live.coverage)}${trial.success === null ? "" : trial.success ? " · success" : " · no success"}`
       : "";
     detail.querySelector<HTMLElement>("#replay-trial")!.hidden = !steps.some((s) => s.replay);
+    const refusal = detail.querySelector<HTMLElement>(".trial-refusal")!;
+    refusal.textContent = refusalText(trial?.refusal);
+    refusal.hidden = !trial?.refusal;
     this.renderSteps(steps);
     this.renderChart(trial, steps);
   }
