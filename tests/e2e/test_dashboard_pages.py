@@ -151,7 +151,9 @@ def test_upload_by_drag_and_drop_with_a_result_per_file(server: str, keys) -> No
         expect(dup.locator(".result")).to_have_text(f"already there (image {old_id})")
         bad = page.locator('#upload-results li[data-name="notes.txt"]')
         expect(bad).to_have_attribute("data-outcome", "refused")
-        expect(bad.locator(".result")).to_contain_text("refused: notes.txt")
+        expect(bad.locator(".name")).to_have_text("notes.txt")
+        expect(bad.locator(".result")).to_contain_text("refused: ")
+        expect(bad.locator(".result")).not_to_contain_text("notes.txt")  # its line names it once
         # The server holds the two images, not the text file.
         images = sup.get("/api/images").json()
         assert images["count"] == 2
@@ -253,11 +255,25 @@ def test_admin_creates_sees_once_and_revokes_a_key(server: str, keys) -> None:  
         row = page.locator(f'#keys tr[data-prefix="{prefix}"]')
         expect(row.locator(".name")).to_have_text("newbie")
         expect(row.locator(".role")).to_have_text("demonstrator")
+        warning = page.locator("#key-warning")
+        expect(warning).to_be_hidden()  # a new name: nothing to warn about
         with httpx.Client(base_url=server, headers={"X-API-Key": key}) as c:
             assert c.get("/api/auth/me").json()["name"] == "newbie"
         page.click("#key-done")
         expect(value).to_be_hidden()
         assert key not in page.content()  # shown once
+        # A second key for the same name is made (replacing a key without a gap), but never
+        # silently: the page says the name already has a live key, and which.
+        page.fill("#key-name", "newbie")
+        page.select_option("#key-role", "demonstrator")
+        page.click("#key-create")
+        expect(warning).to_be_visible()
+        expect(warning).to_contain_text(f"newbie already has a live key (fc_{prefix}_…)")
+        expect(warning).to_contain_text("revoke")
+        second = value.input_value()
+        assert second != key and second.startswith("fc_")
+        expect(rows).to_have_count(7)
+        page.click("#key-done")
         row.locator("button.revoke").click()
         expect(row.locator("button.revoke")).to_have_text("Really revoke?")
         row.locator("button.revoke").click()
