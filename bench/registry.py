@@ -90,6 +90,18 @@ def _soak(quick: bool) -> dict[str, Any]:
     return run(quick=quick)
 
 
+def _perception(quick: bool) -> dict[str, Any]:
+    from bench.perception import run
+
+    return run(quick=quick)
+
+
+def _robustness(quick: bool) -> dict[str, Any]:
+    from bench.robustness import run
+
+    return run(quick=quick)
+
+
 BENCHES: dict[str, Callable[[bool], dict[str, Any]]] = {
     "policy": _policy,
     "queue": _queue,
@@ -105,4 +117,6 @@ BENCHES: dict[str, Callable[[bool], dict[str, Any]]] = {
     "soak": _soak,
     "servo": _servo,
     "rig": _rig,
+    "perception": _perception,
+    "robustness": _robustness,
 }

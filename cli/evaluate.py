@@ -10,17 +10,21 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
-from cli.common import split
+from cli.common import default, split
 from cli.run_here import run_job_here
+from flatcell.jobs.params import EvaluateParams as P  # every option's default is the job's
 
 
 def evaluate(
     policies: Annotated[str, typer.Option(help="comma-separated, e.g. random,wrinkle")],
     seed_list: Annotated[str, typer.Option(help="a stored seed list (`flatcell seeds list`)")],
-    fabrics: Annotated[str, typer.Option(help="comma-separated fabric types I–IV")] = "I",
-    tier: Annotated[str, typer.Option(help="buckles or corner")] = "buckles",
-    seeds: Annotated[int | None, typer.Option(help="use only the first N seeds")] = None,
-    max_ops: Annotated[int, typer.Option(help="operations per trial at most")] = 10,
+    fabrics: Annotated[str, typer.Option(help="comma-separated fabric types I–IV")]
+    = default(P, "fabrics"),
+    tier: Annotated[str, typer.Option(help="buckles or corner")] = default(P, "tier"),
+    seeds: Annotated[int | None, typer.Option(help="use only the first N seeds")]
+    = default(P, "seeds"),
+    max_ops: Annotated[int, typer.Option(help="operations per trial at most")]
+    = default(P, "max_ops"),
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
 ) -> None:
     """The paper's evaluation here and now: an `evaluate` job run in this process (no viewer),
@@ -36,15 +40,16 @@ def evaluate(
         return
     from rich.table import Table
 
+    from flatcell.evaluation import TEXT_COLUMNS, Figures
+
     table = Table(title=f"job {ran.job_id}: seed list {escape(out['seed_list'])}, "
                         f"{out['tier']}, at most {out['max_ops']} operations",
                   caption="success rates: final (95% coverage) and after one operation")
-    for column in ("policy", "fabric", "trials", "final", "one-op", "ops mean", "sd", "range"):
-        table.add_column(column, justify="left" if column in ("policy", "fabric") else "right",
-                         no_wrap=True)
+    table.add_column("policy", no_wrap=True)
+    table.add_column("fabric", no_wrap=True)
+    for column in TEXT_COLUMNS:
+        table.add_column(column, justify="right", no_wrap=True)
     for r in out["rows"]:
         table.add_row(escape(f"{r['policy']}@{r['policy_version']}"), r["fabric"],
-                      str(r["trials"]), f"{r['final_success_rate']:.0%}",
-                      f"{r['one_op_success_rate']:.0%}", f"{r['mean_operations']:.2f}",
-                      f"{r['std_operations']:.2f}", f"{r['min_operations']}–{r['max_operations']}")
+                      *Figures.of(r).cells())
     Console().print(table)

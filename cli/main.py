@@ -12,10 +12,12 @@ from cli.calibrate import calibrate
 from cli.cell import cell_app
 from cli.db import db_app
 from cli.disk import gc
+from cli.distill import distill
 from cli.evaluate import evaluate
 from cli.images import export_dataset, import_images, synth_images
 from cli.jobs import jobs_app
 from cli.keys import keys_app
+from cli.perception import perception_app
 from cli.rl import rl_app
 from cli.seeds import seeds_app
 from cli.ship import ship
@@ -36,6 +38,7 @@ app.command()(up)
 app.command()(train)
 app.command()(evaluate)
 app.command()(ship)
+app.command()(distill)
 app.command()(bench)
 app.command("calibrate")(calibrate)
 app.command("gc")(gc)
@@ -46,6 +49,7 @@ app.add_typer(jobs_app, name="jobs")
 app.add_typer(seeds_app, name="seeds")
 app.add_typer(rl_app, name="rl")
 app.add_typer(cell_app, name="cell")
+app.add_typer(perception_app, name="perception")
 
 if __name__ == "__main__":
     app()

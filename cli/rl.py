@@ -19,10 +19,14 @@ from typing import Annotated
 
 import typer
 
-from cli.common import err, fail, session
+from cli.common import default, err, fail, session
 from flatcell.config import get_settings
+from flatcell.jobs.params import ROUND1_PRETRAIN_EPOCHS, CollectParams, RLParams
 
 rl_app = typer.Typer(help="Reinforcement learning rounds (paper §3.3).", no_args_is_help=True)
+
+
+ROUND_MAX_OPS = 5  # a round's collect trials: shorter than a flatten job's (10)
 
 
 def round_seed_start(parent: str) -> int:
@@ -54,31 +58,41 @@ def rl_round(
     = 500,
     exploit_trials: Annotated[int, typer.Option(help="collect trials of the policy as is")]
     = 500,
-    sigma_px: Annotated[float, typer.Option(help="exploration noise per coordinate, px")] = 6.0,
+    sigma_px: Annotated[float, typer.Option(help="exploration noise per coordinate, px")]
+    = default(CollectParams, "sigma_px"),
     branches: Annotated[int, typer.Option(
         help="simulated cell: other candidate pairs tried (and undone) from each collected "
-        "state")] = 0,
+        "state")] = default(CollectParams, "branches"),
     branch_sigma_px: Annotated[float, typer.Option(
-        help="how far the branches stray from the policy's pair, px per coordinate")] = 12.0,
+        help="how far the branches stray from the policy's pair, px per coordinate")]
+    = default(CollectParams, "branch_sigma_px"),
     branch_top: Annotated[int, typer.Option(
-        help="of the branches, the policy's next candidate pairs (the rest are noisy)")] = 0,
-    max_ops: Annotated[int, typer.Option(help="operations per collect trial at most")] = 5,
+        help="of the branches, the policy's next candidate pairs (the rest are noisy)")]
+    = default(CollectParams, "branch_top"),
+    max_ops: Annotated[int, typer.Option(help="operations per collect trial at most")]
+    = ROUND_MAX_OPS,
     seed_start: Annotated[int | None, typer.Option(
         help="the collection's first seed (default: one per parent, see round_seed_start)")]
     = None,
-    name: Annotated[str, typer.Option(help="the new policy is learned/NAME@next")] = "rl",
-    joint_epochs: Annotated[int, typer.Option(help="joint training passes")] = 3,
+    name: Annotated[str, typer.Option(help="the new policy is learned/NAME@next")]
+    = default(RLParams, "name"),
+    joint_epochs: Annotated[int, typer.Option(help="joint training passes")]
+    = default(RLParams, "joint_epochs"),
     pretrain_epochs: Annotated[int | None, typer.Option(
-        help="critic pre-training epochs (default: 30 without a parent critic, else 0)")]
-    = None,
+        help=f"critic pre-training epochs (default: {ROUND1_PRETRAIN_EPOCHS} without a parent "
+        "critic, else 0)")] = default(RLParams, "pretrain_epochs"),
     decision: Annotated[str, typer.Option(help="the new policy's default decision: an, pn, "
-                                          "critic")] = "an",
+                                          "critic")] = default(RLParams, "decision"),
     anchor: Annotated[str, typer.Option(help="the actor's imitation target: best (the best "
-                                        "pair tried in the state) or parent")] = "best",
-    pn_lr: Annotated[float, typer.Option(help="the PN decoder's rate; 0 freezes it")] = 1e-5,
+                                        "pair tried in the state) or parent")]
+    = default(RLParams, "anchor"),
+    pn_lr: Annotated[float, typer.Option(help="the PN decoder's rate; 0 freezes it")]
+    = default(RLParams, "pn_lr"),
     pn_imitation: Annotated[float, typer.Option(
-        help="weight of the PN decoder's imitation of the anchor; 0: off")] = 0.0,
-    alpha: Annotated[float, typer.Option(help="TD3+BC's α (the critic's weight)")] = 1.0,
+        help="weight of the PN decoder's imitation of the anchor; 0: off")]
+    = default(RLParams, "pn_imitation"),
+    alpha: Annotated[float, typer.Option(help="TD3+BC's α (the critic's weight)")]
+    = default(RLParams, "alpha"),
     with_jobs: Annotated[str, typer.Option(
         help="earlier collect jobs whose tuples join this round's (comma-separated ids)")] = "",
     here: Annotated[bool, typer.Option(help="work on the round in this process too (else "

@@ -102,11 +102,12 @@ class Episode:
         cell = self.cell
         seen = self.see(obs, None)
         for k in range(start, self.max_ops):
-            if seen.coverage >= SUCCESS_COVERAGE:
-                break
-            if seen.refusal is not None:  # never act on a picture that cannot be trusted
+            # Never act on a picture that cannot be trusted, nor take its coverage for done.
+            if seen.refusal is not None:
                 self.status, self.refusal = "refused", seen.refusal
                 return
+            if seen.coverage >= SUCCESS_COVERAGE:
+                break
             self.check()
             rng = np.random.default_rng([self.seed, self.trial_index, k])
             action = self.policy.act(seen, rng)
@@ -142,4 +143,7 @@ class Episode:
                 return
             if after is not None and after_seen is not None:
                 obs, seen = after, after_seen
+        if seen.refusal is not None:  # the last picture, too, is not taken for a result
+            self.status, self.refusal = "refused", seen.refusal
+            return
         self.status = "done"

@@ -13,7 +13,10 @@ pipeline (``flatcell.vision.segment``), unchanged.
 
 from __future__ import annotations
 
+import datetime as dt
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -85,3 +88,37 @@ def outline(mask: np.ndarray, *, tolerance_px: float = 1.0) -> list[list[list[in
                                    cv2.CHAIN_APPROX_SIMPLE)
     polys = [cv2.approxPolyDP(c, tolerance_px, True)[:, 0, :] for c in contours]
     return [p.astype(int).tolist() for p in polys if len(p) >= 3]
+
+
+def measure_flat_area(image: np.ndarray, settings: PerceptionSettings = PerceptionSettings(), *,
+                      background: BackgroundModel | None = None) -> int:
+    """The flat fabric's area in pixels, from a picture of it laid flat (segmented as every
+    observation is). Refused when the picture cannot be a whole flat cloth: the mask touches
+    the image's border."""
+    seg = segment_image(image, settings, background=background)
+    touches = settings.trust.border(seg)
+    if touches is not None:
+        raise ValueError(f"cannot measure the flat area: {touches}")
+    return seg.area_px
+
+
+def save_flat_area(path: Path, area_px: int, *, source: str, method: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"area_px": int(area_px), "source": source, "method": method,
+                               "measured_at": dt.datetime.now(dt.UTC).isoformat()}) + "\n")
+    tmp.replace(path)
+
+
+def load_flat_area(path: Path) -> int | None:
+    """The measured flat area, or None when none was measured."""
+    if not path.exists():
+        return None
+    try:
+        area = int(json.loads(path.read_text())["area_px"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path.name} is not a flat-area record ({exc}); measure it again "
+                         f"with `flatcell perception flat-area`") from None
+    if area <= 0:
+        raise ValueError(f"{path.name} holds a flat area of {area} px; measure it again")
+    return area

@@ -71,6 +71,18 @@ class Store:
         return f"checkpoints/{name}-v{version}.pt"
 
     @property
+    def background_model(self) -> Path:
+        """The empty table as the real cell's camera sees it (`flatcell perception
+        background`): perception segments against it (flatcell/vision/background.py)."""
+        return self.root / "perception" / "background.npz"
+
+    @property
+    def flat_area(self) -> Path:
+        """The flat fabric's area as measured (`flatcell perception flat-area`): coverage's
+        denominator on the real cell, over FLATCELL_FULL_AREA_PX."""
+        return self.root / "perception" / "flat-area.json"
+
+    @property
     def sim_library(self) -> Path:
         """Settled simulator starts, filled as seeds are used (sim/library.py)."""
         return self.root / "sim-states" / "library"

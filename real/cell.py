@@ -23,6 +23,9 @@ from flatcell.config import Settings
 from flatcell.control import DualArm, PressPull, PressPullConfig, Unreachable
 from flatcell.control.safety import SafeDualArm, SafetyLimits, SafetyStop, parse_box
 from flatcell.errors import InvalidInput
+from flatcell.perception import load_flat_area
+from flatcell.storage import Store
+from flatcell.vision.background import BackgroundModel
 
 
 class Camera(Protocol):
@@ -71,8 +74,10 @@ class RealCell(Cell):
     def __init__(self, camera: Camera, arms: DualArm, calibration: Calibration, *,
                  full_area_px: int, motion: PressPullConfig = PressPullConfig(),
                  settle_s: float = 1.0, safety: SafetyLimits = SafetyLimits(),
-                 operator: Operator | None = None) -> None:
+                 operator: Operator | None = None,
+                 background: BackgroundModel | None = None) -> None:
         self.camera = camera
+        self.background = background  # the empty table (`flatcell perception background`)
         self.operator = operator
         # Every command reaches the driver through the safety layer; nothing else holds the
         # driver (flatcell/control/safety.py).
@@ -113,7 +118,7 @@ class RealCell(Cell):
                                f"the calibration is for {self._calibration.width}×"
                                f"{self._calibration.height}")
         return Observation(image=image, calibration=self._calibration,
-                           full_area_px=self._full_area_px)
+                           full_area_px=self._full_area_px, background=self.background)
 
     def execute(self, action: Action) -> Outcome:
         self.arms.clear_fault()
@@ -172,27 +177,42 @@ def parse_crop(text: str) -> tuple[int, int, int, int] | None:
 
 def real_cell(settings: Settings) -> RealCell:
     """The real cell the settings describe (FLATCELL_CELL=real and FLATCELL_REAL_*)."""
-    from real.camera import OpenCVCamera
-
     if settings.real_calibration is None or not settings.real_calibration.exists():
         raise InvalidInput("the real cell needs a calibration: run `flatcell calibrate` and set "
                            "FLATCELL_REAL_CALIBRATION to the file it wrote")
-    arms = load_factory(settings.real_arms)(settings)
-    camera: Camera
+    camera = cell_camera(settings)
+    try:  # the camera is closed again if the arms cannot be had
+        arms = load_factory(settings.real_arms)(settings)
+    except BaseException:
+        camera.close()
+        raise
+    store = Store(settings.data_dir)
+    background = (BackgroundModel.load(store.background_model)
+                  if store.background_model.exists() else None)
+    try:
+        measured = load_flat_area(store.flat_area)
+    except ValueError as exc:
+        camera.close()
+        raise InvalidInput(str(exc)) from None
+    return RealCell(camera, arms, Calibration.load(settings.real_calibration),
+                    full_area_px=measured or settings.full_area_px,
+                    settle_s=settings.real_settle_s, safety=safety_limits(settings),
+                    operator=OperatorLink(settings.real_operator) if settings.real_operator
+                    else None, background=background)
+
+
+def cell_camera(settings: Settings) -> Camera:
+    """The cell's camera as the settings name it (FLATCELL_REAL_CAMERA and its options)."""
+    from real.camera import OpenCVCamera
+
     if settings.real_camera.startswith("basler:"):  # a Basler camera through pypylon
         from real.basler import camera_from_settings
 
-        camera = camera_from_settings(settings)
-    else:
-        source: int | str = (int(settings.real_camera) if settings.real_camera.isdigit()
-                             else settings.real_camera)
-        camera = OpenCVCamera(source, crop=parse_crop(settings.real_camera_crop),
-                              size=settings.image_size, exposure=settings.real_camera_exposure)
-    return RealCell(camera, arms, Calibration.load(settings.real_calibration),
-                    full_area_px=settings.full_area_px, settle_s=settings.real_settle_s,
-                    safety=safety_limits(settings),
-                    operator=OperatorLink(settings.real_operator) if settings.real_operator
-                    else None)
+        return camera_from_settings(settings)
+    source: int | str = (int(settings.real_camera) if settings.real_camera.isdigit()
+                         else settings.real_camera)
+    return OpenCVCamera(source, crop=parse_crop(settings.real_camera_crop),
+                        size=settings.image_size, exposure=settings.real_camera_exposure)
 
 
 def safety_limits(settings: Settings) -> SafetyLimits:

@@ -32,7 +32,14 @@ from sim.dual_arm import SimDualArm
 from sim.fabrics import CLOTH_SIDE_M, fabric as get_fabric
 from sim.index import SceneIndex
 from sim.replay import ReplayRecorder
-from sim.scene import CAMERA_FOVY_DEG, GROUP_CLOTH, SceneConfig, build_mjcf
+from sim.scene import (
+    CAMERA_FOVY_DEG,
+    GROUP_CLOTH,
+    GROUP_PADS,
+    GROUP_ROBOT,
+    SceneConfig,
+    build_mjcf,
+)
 from sim.stability import check_stable
 from sim.states import TIERS, deformed_grid
 
@@ -372,7 +379,10 @@ class SimCell(Cell):
                            full_area_px=self.full_area_px, info=info, background=self.background)
 
     def render(self, camera: str = "top", size: tuple[int, int] | None = None, *,
-               cloth: bool = True) -> np.ndarray:
+               cloth: bool = True, arms: bool = False) -> np.ndarray:
+        """The camera's picture. ``cloth=False``: the empty table (a background model's frame);
+        ``arms=True``: the arms and pads too (the top camera leaves them out: they wait out of
+        view while it looks)."""
         if not self._render:
             raise RuntimeError("this SimCell was made with render=False")
         h, w = size or (self.scene_config.image_size, self.scene_config.image_size)
@@ -383,8 +393,10 @@ class SimCell(Cell):
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, h, w)
         self._vis.flexgroup[GROUP_CLOTH] = int(cloth)
+        self._vis.geomgroup[GROUP_PADS] = self._vis.geomgroup[GROUP_ROBOT] = int(arms)
         self._renderer.update_scene(self.data, camera, scene_option=self._vis)
         self._vis.flexgroup[GROUP_CLOTH] = 1
+        self._vis.geomgroup[GROUP_PADS] = self._vis.geomgroup[GROUP_ROBOT] = 0
         return self.appearance.develop(self._renderer.render().copy(), self._frame)
 
     def geometric_coverage(self) -> float:

@@ -1,6 +1,10 @@
-"""What each job kind does. Each is resumable: it skips the work already recorded."""
+"""What each job kind does, on its params as their model (flatcell.jobs.params), parsed once
+when the worker starts the job. Each is resumable: it skips the work already recorded."""
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from sqlalchemy import func, select
@@ -10,34 +14,44 @@ from flatcell.annotation.service import record_oracle_label
 from flatcell.db.models import Annotation, AnnotationSource, EvaluationRow, Job, SeedList, Trial
 from flatcell.errors import InvalidInput
 from flatcell.evaluation import trial_figures
-from flatcell.images import encode_png
-from flatcell.ingest import ingest, prepare
-from flatcell.jobs.service import finished_trials, set_progress
+from flatcell.ingest import files_first, ingest, prepare_render
+from flatcell.jobs.params import (
+    CollectParams,
+    EpisodeParams,
+    EvaluateParams,
+    FlattenParams,
+    GenerateParams,
+    LabelOracleParams,
+    RLParams,
+    TrainParams,
+    parse_stored,
+)
+from flatcell.jobs.queue import finished_trials, set_progress
 from worker.context import JobContext
 from worker.episodes import TrialSpec, policy_for, run_trial
 from worker.labels import run_execute_label
 
 
-def run_generate(ctx: JobContext, job: Job, *, label: bool = False) -> dict:
+def run_generate(ctx: JobContext, job: Job, p: GenerateParams, *, label: bool = False) -> dict:
     """Render seeded starts into the labelling queue (and, for label-oracle, label them)."""
-    p = job.params
     cell = ctx.cell()
     oracle = policy_for(ctx, "oracle") if label else None
     added = labelled = 0
-    for i in range(job.progress_done, p["count"]):
+    for i in range(job.progress_done, p.count):
         ctx.between()
-        seed = p["seed_start"] + i
-        obs = cell.reset(seed, p["fabric"], p["tier"])
+        seed = p.seed_start + i
+        obs = cell.reset(seed, p.fabric, p.tier)
         choice = oracle.oracle.choose(obs) if oracle is not None else None  # type: ignore[attr-defined]
-        name = f"sim-{p['fabric']}-{p['tier']}-{seed}"
-        prepared = prepare(encode_png(obs.image), ctx.settings, name=name)  # before the lock
-        with ctx.db.session(write=True) as s:
+        name = f"sim-{p.fabric}-{p.tier}-{seed}"
+        # Analysed and encoded once, its PNG stored once, all before the write lock.
+        prepared = prepare_render(obs.image, ctx.settings, name=name)
+        with files_first(ctx.store, prepared), ctx.db.session(write=True) as s:
             image, created = ingest(s, ctx.store, prepared, ctx.settings,
                                     source="sim", name=name,
-                                    fabric_code=p["fabric"], full_area_px=cell.full_area_px)
+                                    fabric_code=p.fabric, full_area_px=cell.full_area_px)
             added += created
             if image.sim_seed is None:  # its start, to execute labels from (worker/labels.py)
-                image.sim_seed, image.sim_fabric, image.sim_tier = seed, p["fabric"], p["tier"]
+                image.sim_seed, image.sim_fabric, image.sim_tier = seed, p.fabric, p.tier
             if choice is not None:
                 had = s.scalar(select(func.count(Annotation.id)).where(
                     Annotation.image_id == image.id, Annotation.source == AnnotationSource.oracle,
@@ -49,6 +63,10 @@ def run_generate(ctx: JobContext, job: Job, *, label: bool = False) -> dict:
     if label:  # an image already in the queue (a generate job's) is labelled all the same
         return {"images_added": added, "labels_added": labelled}
     return {"images_added": added}
+
+
+def run_label_oracle(ctx: JobContext, job: Job, p: LabelOracleParams) -> dict:
+    return run_generate(ctx, job, p, label=True)
 
 
 def _trial_loop(ctx: JobContext, job: Job, specs: list[TrialSpec]) -> list[Trial]:
@@ -75,93 +93,81 @@ def _summary(trials: list[Trial]) -> dict:
             "mean_operations": round(float(np.mean(ops)), 3) if ops else 0.0}
 
 
-def _flatten_specs(job: Job) -> list[TrialSpec]:
-    p = job.params
-    fault = p.get("fault") or {}
-    return [TrialSpec(index=i, policy=p["policy"], fabric=p["fabric"], tier=p["tier"],
-                      seed=p["seed_start"] + i, max_ops=p["max_ops"],
-                      fault_step=fault.get("step") if fault.get("trial") == i else None,
-                      fault_kind=fault.get("kind", "nan"))
-            for i in range(p["trials"])]
+def _episode_spec(p: EpisodeParams, i: int, **kw: Any) -> TrialSpec:
+    """Trial ``i`` of a flatten or collect job."""
+    return TrialSpec(index=i, policy=p.policy, fabric=p.fabric, tier=p.tier,
+                     seed=p.seed_start + i, max_ops=p.max_ops, **kw)
 
 
-def _collect_specs(job: Job) -> list[TrialSpec]:
+def _flatten_specs(p: FlattenParams) -> list[TrialSpec]:
+    """Each trial, with its fault drill if it has one (collect jobs run none)."""
+    return [_episode_spec(p, i, **({} if (f := p.fault_before(i)) is None
+                                   else {"fault_step": f.step, "fault_kind": f.kind}))
+            for i in range(p.trials)]
+
+
+def _collect_specs(p: CollectParams) -> list[TrialSpec]:
     """Exploitation trials take the policy's actions; exploration trials add N(0, σ²) px."""
-    p = job.params
-    n_explore = int(round(p["explore_fraction"] * p["trials"]))
-    return [TrialSpec(index=i, policy=p["policy"], fabric=p["fabric"], tier=p["tier"],
-                      seed=p["seed_start"] + i, max_ops=p["max_ops"],
-                      sigma_px=p["sigma_px"] if i < n_explore else 0.0,
-                      branches=p.get("branches", 0),
-                      branch_sigma_px=p.get("branch_sigma_px", 12.0),
-                      branch_top=p.get("branch_top", 0))
-            for i in range(p["trials"])]
+    return [_episode_spec(p, i, sigma_px=p.sigma_px if i < p.exploration_trials else 0.0,
+                          branches=p.branches, branch_sigma_px=p.branch_sigma_px,
+                          branch_top=p.branch_top)
+            for i in range(p.trials)]
 
 
-def evaluation_seeds(session: Session, params: dict) -> list[int]:
-    seed_list = session.get(SeedList, params["seed_list"])
+def evaluation_seeds(session: Session, p: EvaluateParams) -> list[int]:
+    seed_list = session.get(SeedList, p.seed_list)
     if seed_list is None:
-        raise InvalidInput(f"no stored seed list {params['seed_list']!r}")
-    return list(seed_list.seeds)[: params["seeds"] or None]
+        raise InvalidInput(f"no stored seed list {p.seed_list!r}")
+    return p.seeds_of(list(seed_list.seeds))
 
 
-def _evaluate_specs(job: Job, seeds: list[int]) -> list[TrialSpec]:
-    p = job.params
-    return [TrialSpec(index=(pi * len(p["fabrics"]) + fi) * len(seeds) + si, policy=policy,
-                      fabric=fabric, tier=p["tier"], seed=seed, max_ops=p["max_ops"])
-            for pi, policy in enumerate(p["policies"])
-            for fi, fabric in enumerate(p["fabrics"])
+def _evaluate_specs(p: EvaluateParams, seeds: list[int]) -> list[TrialSpec]:
+    return [TrialSpec(index=(pi * len(p.fabrics) + fi) * len(seeds) + si, policy=policy,
+                      fabric=fabric, tier=p.tier, seed=seed, max_ops=p.max_ops)
+            for pi, policy in enumerate(p.policies)
+            for fi, fabric in enumerate(p.fabrics)
             for si, seed in enumerate(seeds)]
 
 
-def run_flatten(ctx: JobContext, job: Job) -> dict:
-    return _summary(_trial_loop(ctx, job, _flatten_specs(job)))
+def run_flatten(ctx: JobContext, job: Job, p: FlattenParams) -> dict:
+    return _summary(_trial_loop(ctx, job, _flatten_specs(p)))
 
 
-def _collect_result(job: Job, trials: list[Trial]) -> dict:
-    n_explore = int(round(job.params["explore_fraction"] * job.params["trials"]))
-    return {**_summary(trials), "exploration_trials": n_explore,
-            "sigma_px": job.params["sigma_px"], "branches": job.params.get("branches", 0)}
+def _collect_result(p: CollectParams, trials: list[Trial]) -> dict:
+    return {**_summary(trials), "exploration_trials": p.exploration_trials,
+            "sigma_px": p.sigma_px, "branches": p.branches}
 
 
-def run_collect(ctx: JobContext, job: Job) -> dict:
-    return _collect_result(job, _trial_loop(ctx, job, _collect_specs(job)))
+def run_collect(ctx: JobContext, job: Job, p: CollectParams) -> dict:
+    return _collect_result(p, _trial_loop(ctx, job, _collect_specs(p)))
 
 
-def evaluation_rows(session: Session, job: Job, trials: list[Trial]) -> dict:
+def evaluation_rows(session: Session, job: Job, p: EvaluateParams, trials: list[Trial]) -> dict:
     """One Table 2 row per policy × fabric of a finished evaluate job, stored once."""
-    p = job.params
     rows = []
-    for policy in p["policies"]:
-        for fabric in p["fabrics"]:
+    for policy in p.policies:
+        for fabric in p.fabrics:
             group = [t for t in trials if t.policy == policy and t.fabric == fabric]
             figures = trial_figures((bool(t.success), t.operations) for t in group)
-            row = EvaluationRow(
-                job_id=job.id, policy=policy, policy_version=group[0].policy_version,
-                fabric=fabric, tier=p["tier"], seed_list=p["seed_list"],
-                max_ops=p["max_ops"], **figures.as_dict())
+            version = group[0].policy_version
             existing = session.scalar(select(EvaluationRow).where(
                 EvaluationRow.job_id == job.id, EvaluationRow.policy == policy,
                 EvaluationRow.fabric == fabric))
             if existing is None:
-                session.add(row)
-            rows.append({"policy": policy, "policy_version": row.policy_version,
-                         "fabric": fabric, "trials": row.trials,
-                         "final_success_rate": row.final_success_rate,
-                         "one_op_success_rate": row.one_op_success_rate,
-                         "mean_operations": round(row.mean_operations, 3),
-                         "std_operations": round(row.std_operations, 3),
-                         "min_operations": row.min_operations,
-                         "max_operations": row.max_operations})
+                session.add(EvaluationRow(
+                    job_id=job.id, policy=policy, policy_version=version, fabric=fabric,
+                    tier=p.tier, seed_list=p.seed_list, max_ops=p.max_ops, **figures.as_dict()))
+            rows.append({"policy": policy, "policy_version": version, "fabric": fabric,
+                         **figures.reported()})
     return {"rows": rows}
 
 
-def run_evaluate(ctx: JobContext, job: Job) -> dict:
+def run_evaluate(ctx: JobContext, job: Job, p: EvaluateParams) -> dict:
     """Every policy × fabric on the same stored seeds; one Table 2 row per pair (a shard
     leaves the rows to whoever finishes the job's last shard)."""
     with ctx.db.session() as s:
-        seeds = evaluation_seeds(s, job.params)
-    specs = _evaluate_specs(job, seeds)
+        seeds = evaluation_seeds(s, p)
+    specs = _evaluate_specs(p, seeds)
     if job.parent_id is None:
         with ctx.db.session(write=True) as s:
             set_progress(s, job.id, job.progress_done, len(specs))
@@ -169,36 +175,40 @@ def run_evaluate(ctx: JobContext, job: Job) -> dict:
     if job.parent_id is not None:
         return _summary(trials)
     with ctx.db.session(write=True) as s:
-        return evaluation_rows(s, job, trials)
+        return evaluation_rows(s, job, p, trials)
 
 
 def finalize_sharded(session: Session, parent: Job) -> dict:
     """The result of a sharded job, from all its trials, as if one worker had run it."""
     trials = list(session.scalars(select(Trial).where(Trial.job_id == parent.id)
                                   .order_by(Trial.index)))
-    if parent.kind == "evaluate":
-        return evaluation_rows(session, parent, trials)
-    if parent.kind == "collect":
-        return _collect_result(parent, trials)
+    p = parse_stored(parent.kind, parent.params)
+    if isinstance(p, EvaluateParams):
+        return evaluation_rows(session, parent, p, trials)
+    if isinstance(p, CollectParams):
+        return _collect_result(p, trials)
     return _summary(trials)
 
 
-def _train(ctx: JobContext, job: Job) -> dict:
+def _train(ctx: JobContext, job: Job, p: TrainParams) -> dict:
     from worker.training import run_train  # torch loads only for training jobs
 
-    return run_train(ctx, job)
+    return run_train(ctx, job, p)
 
 
-def _rl(ctx: JobContext, job: Job) -> dict:
+def _rl(ctx: JobContext, job: Job, p: RLParams) -> dict:
     from worker.rl import run_rl  # torch loads only for training jobs
 
-    return run_rl(ctx, job)
+    return run_rl(ctx, job, p)
 
 
-RUNNERS = {
+# A kind's runner: (the job's context, its row, its params as the kind's model) → its result.
+Runner = Callable[[JobContext, Job, Any], dict]
+
+RUNNERS: dict[str, Runner] = {
     "train": _train,
     "generate": run_generate,
-    "label-oracle": lambda ctx, job: run_generate(ctx, job, label=True),
+    "label-oracle": run_label_oracle,
     "flatten": run_flatten,
     "collect": run_collect,
     "evaluate": run_evaluate,

@@ -16,7 +16,8 @@ from flatcell.db.models import Annotation, Candidate, Job, LabelExecution, utcno
 from flatcell.episode import Episode
 from flatcell.errors import InvalidInput
 from flatcell.images import encode_png
-from flatcell.jobs.service import set_progress
+from flatcell.jobs.params import ExecuteLabelParams
+from flatcell.jobs.queue import set_progress
 from flatcell.perception import Perception
 from flatcell.policies import Policy
 from worker.context import JobContext
@@ -39,8 +40,8 @@ def _result(row: LabelExecution) -> dict:
             "reward": row.reward, "stop_reason": row.stop_reason}
 
 
-def run_execute_label(ctx: JobContext, job: Job) -> dict:
-    annotation_id = job.params["annotation_id"]
+def run_execute_label(ctx: JobContext, job: Job, p: ExecuteLabelParams) -> dict:
+    annotation_id = p.annotation_id
     with ctx.db.session(write=True) as s:
         row = s.scalar(select(LabelExecution).where(
             LabelExecution.annotation_id == annotation_id))

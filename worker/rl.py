@@ -20,34 +20,31 @@ from sqlalchemy import update
 
 from flatcell.db.models import Job
 from flatcell.errors import InvalidInput
-from flatcell.jobs.service import set_progress
+from flatcell.jobs.params import ROUND1_PRETRAIN_EPOCHS, RLParams
+from flatcell.jobs.queue import set_progress
 from flatcell.learning import CHECKPOINT_FORMAT
 from flatcell.learning.critic import CriticConfig, CriticEnsemble, load_critic
-from flatcell.learning.rl import RLConfig, fill_grasp, run_round
+from flatcell.learning.rl import RLConfig, fill_grasp, run_round, spacing_unit
 from flatcell.learning.rl_data import (
     anchored_share,
     build_tuples,
     split_by_trial,
     with_anchors,
 )
-from flatcell.learning.train import checkpoint_blob, load_checkpoint
+from flatcell.learning.train import TrainConfig, checkpoint_blob, load_checkpoint
 from flatcell.policies.registry import learned_policy, register_trained
 from worker.context import JobContext
 
-PRETRAIN_EPOCHS = 30  # round 1's critic pre-training when the job leaves it to us
 
-
-def rl_config(p: dict, *, pretrain_epochs: int, image_size: int) -> RLConfig:
-    return RLConfig(critic=CriticConfig(image_size=image_size, members=p["critics"],
-                                        action_maps=p.get("critic_action_maps", False)),
-                    pretrain_epochs=pretrain_epochs, joint_epochs=p["joint_epochs"],
-                    critic_lr=p["critic_lr"], joint_critic_lr=p["joint_critic_lr"],
-                    actor_lr=p["actor_lr"], pn_lr=p["pn_lr"], batch=p["batch"],
-                    alpha=p["alpha"], anchor=p.get("anchor", "parent"),
-                    anchor_margin=p.get("anchor_margin", 0.05),
-                    pn_imitation=p.get("pn_imitation", 0.0),
-                    pn_anchor=p.get("pn_anchor", 1.0), seed=p["seed"],
-                    device=p["device"])
+def rl_config(p: RLParams, *, pretrain_epochs: int, train_cfg: TrainConfig,
+              spacing_px: int, image_side: int) -> RLConfig:
+    """The round's settings: every field RLConfig shares with the params is the params';
+    the critic sees the parent's input size; the imitation term's unit is one candidate
+    spacing of the deployment's grid in the parent's crop (the whole image without one)."""
+    return RLConfig(**{**p.shared_with(RLConfig), "pretrain_epochs": pretrain_epochs},
+                    critic=CriticConfig(image_size=train_cfg.image_size, members=p.critics,
+                                        action_maps=p.critic_action_maps),
+                    spacing_unit=spacing_unit(spacing_px, train_cfg.crop_side or image_side))
 
 
 def save_rl_checkpoint(path: Path, pn: torch.nn.Module, an: torch.nn.Module,
@@ -59,25 +56,26 @@ def save_rl_checkpoint(path: Path, pn: torch.nn.Module, an: torch.nn.Module,
                 "rl": rl.as_dict(), "policy": policy, "format": CHECKPOINT_FORMAT}, path)
 
 
-def run_rl(ctx: JobContext, job: Job) -> dict:
-    p = job.params
+def run_rl(ctx: JobContext, job: Job, p: RLParams) -> dict:
     with ctx.db.session() as s:
-        parent = learned_policy(s, p["parent"])
+        parent = learned_policy(s, p.parent)
         if parent is None:
-            raise InvalidInput(f"unknown parent policy {p['parent']!r}")
+            raise InvalidInput(f"unknown parent policy {p.parent!r}")
         parent_ckpt = ctx.store.path(parent.checkpoint)
-        blob = checkpoint_blob(parent_ckpt, name=p["parent"])
+        blob = checkpoint_blob(parent_ckpt, name=p.parent)
         pn, an, train_cfg, _ = load_checkpoint(blob)
         critic = load_critic(blob)
-        if critic is not None and critic.cfg.action_maps != p.get("critic_action_maps", False):
+        if critic is not None and critic.cfg.action_maps != p.critic_action_maps:
             critic = None  # a critic of another kind: this round trains its own
-        pretrain = p["pretrain_epochs"]
+        pretrain = p.pretrain_epochs
         if pretrain is None:
-            pretrain = 0 if critic is not None else PRETRAIN_EPOCHS
-        cfg = rl_config(p, pretrain_epochs=pretrain, image_size=train_cfg.image_size)
+            pretrain = 0 if critic is not None else ROUND1_PRETRAIN_EPOCHS
+        cfg = rl_config(p, pretrain_epochs=pretrain, train_cfg=train_cfg,
+                        spacing_px=ctx.settings.candidate_spacing_px,
+                        image_side=ctx.settings.image_size)
         if critic is not None and critic.cfg.members != cfg.critic.members:
             cfg = replace(cfg, critic=critic.cfg)  # the parent's ensemble
-        data, stats = build_tuples(s, ctx.store, ctx.settings, p["collect_jobs"],
+        data, stats = build_tuples(s, ctx.store, ctx.settings, p.collect_jobs,
                                    image_size=train_cfg.image_size,
                                    crop_side=train_cfg.crop_side)
     with ctx.db.session(write=True) as s:
@@ -96,7 +94,7 @@ def run_rl(ctx: JobContext, job: Job) -> dict:
         ctx.between()  # the cell is idle while training: executed labels may run now
         done += 1
         ctx.view("show_status", job_id=job.id, kind=f"rl · {phase} epoch {epoch}/{total}",
-                 policy=p["parent"])
+                 policy=p.parent)
         latest = {"phase": phase, "epoch": epoch, "epochs": total,
                   **{k: round(float(v), 6) for k, v in metrics.items() if np.isfinite(v)}}
         with ctx.db.session(write=True) as s:
@@ -110,13 +108,13 @@ def run_rl(ctx: JobContext, job: Job) -> dict:
 
     result = run_round(pn, an, critic, train, val, cfg, progress, on_pretrained=pretrained,
                        tick=ctx.between)  # a cancel or an executed label: within one iteration
-    options = {"decision": p["decision"], "avoid_repeats": True, "tta": False}
-    config = {**blob["config"], "parent": p["parent"], "critic": True}
-    summary = {"parent": p["parent"], "dataset": stats.as_dict(),
+    options = {"decision": p.decision, "avoid_repeats": True, "tta": False}
+    config = {**blob["config"], "parent": p.parent, "critic": True}
+    summary = {"parent": p.parent, "dataset": stats.as_dict(),
                "anchored_states": round(anchored_share(train), 4), **result.figures,
                "seconds": result.seconds}
     name = register_trained(
-        ctx.db, ctx.store, name=p["name"], job_id=job.id,
+        ctx.db, ctx.store, name=p.name, job_id=job.id,
         save=lambda path: save_rl_checkpoint(path, result.pn, result.an, result.critic,
                                              blob["config"], cfg, options),
         config={**config, "rl": cfg.as_dict(), "policy": options}, summary=summary,

@@ -25,8 +25,9 @@ from flatcell.config import Settings
 from flatcell.db.models import Job, JobStatus, WorkerRow, utcnow
 from flatcell.db.session import Database, backoff_s, is_transient
 from flatcell.errors import Conflict, FlatcellError, unexpected_error
-from flatcell.jobs import service
-from flatcell.jobs.params import INTERNAL_KINDS
+from flatcell.jobs import queue, service
+from flatcell.jobs.access import get_job
+from flatcell.jobs.params import INTERNAL_KINDS, parse_stored
 from flatcell.stops import WATCH_S, acknowledge, describe, latest_stop_id, stops_after
 from flatcell.storage import Store
 from worker.cells import make_cell, make_viewer
@@ -97,7 +98,7 @@ class Worker:
 
     def _claim(self, kinds: tuple[str, ...] | None, lease_s: float) -> int | None:
         def claim(s: Session) -> int | None:
-            job = service.claim(s, self.id, lease_s=lease_s, kinds=kinds)
+            job = queue.claim(s, self.id, lease_s=lease_s, kinds=kinds)
             return job.id if job else None
 
         return self.db.run(claim, what="claim")
@@ -209,14 +210,14 @@ class Worker:
                 renew = time.monotonic() - last_renew >= self.lease_s / 3
                 with self.db.session(write=renew) as s:
                     if renew:
-                        ours, cancel = service.heartbeat(s, ctx.job_id, self.id,
-                                                         lease_s=self.lease_s)
+                        ours, cancel = queue.heartbeat(s, ctx.job_id, self.id,
+                                                       lease_s=self.lease_s)
                         row = s.get(WorkerRow, self.id)
                         if row is not None:
                             row.heartbeat_at = utcnow()
                         last_renew = time.monotonic()
                     else:
-                        job = service.get_job(s, ctx.job_id)
+                        job = get_job(s, ctx.job_id)
                         ours = job.worker_id == self.id and job.status == JobStatus.running
                         cancel = job.cancel_requested
                 if not ours:
@@ -238,7 +239,7 @@ class Worker:
         if not kinds:
             return
         with self.db.session() as s:
-            if not service.urgent_waiting(s, kinds):
+            if not queue.urgent_waiting(s, kinds):
                 return
         cell = self._cell
         snap = cell.snapshot() if isinstance(cell, Snapshots) else None
@@ -268,10 +269,11 @@ class Worker:
         status, error, result = JobStatus.succeeded, None, None
         try:
             with self.db.session() as s:
-                job = service.get_job(s, job_id)
+                job = get_job(s, job_id)
             ctx.job_kind = job.kind
             ctx.view("show_status", job_id=job_id, kind=job.kind)
-            result = RUNNERS[job.kind](ctx, job)
+            # The params as their kind's model, parsed once here: the runner reads no dict.
+            result = RUNNERS[job.kind](ctx, job, parse_stored(job.kind, job.params))
         except Cancelled:
             status = JobStatus.cancelled
         except LeaseLost:
@@ -290,8 +292,8 @@ class Worker:
             beat.join(timeout=5)
 
         def finish(s: Session) -> None:
-            if service.finish(s, job_id, self.id, status, error=error, result=result):
-                service.finish_parent(s, job_id, finalize_sharded)
+            if queue.finish(s, job_id, self.id, status, error=error, result=result):
+                queue.finish_parent(s, job_id, finalize_sharded)
 
         self.db.run(finish, what=f"finish job {job_id}")
         if not inline:

@@ -9,40 +9,34 @@ from sqlalchemy import update
 from flatcell.db.models import AnnotationSource, Job
 from flatcell.errors import InvalidInput
 from flatcell.export import exportable, samples
-from flatcell.jobs.service import set_progress
+from flatcell.jobs.params import TrainParams
+from flatcell.jobs.queue import set_progress
 from flatcell.learning.data import split, to_arrays
 from flatcell.learning.train import TrainConfig, load_checkpoint, save_checkpoint, train_both
 from flatcell.policies.registry import learned_policy, register_trained
 from worker.context import JobContext
 
 
-def run_train(ctx: JobContext, job: Job) -> dict:
-    p = job.params
-    cfg = TrainConfig(image_size=p["image_size"], crop_side=p["crop_side"],
-                      min_grasp_radius=p["min_grasp_radius"], pn_width=p["pn_width"],
-                      pn_epochs=p["pn_epochs"], an_epochs=p["an_epochs"],
-                      proj_from_epoch=p["proj_from_epoch"], use_projection=p["use_projection"],
-                      fusion=p["fusion"], pn_batch=p["pn_batch"], an_batch=p["an_batch"],
-                      pn_lr=p["pn_lr"], an_lr=p["an_lr"],
-                      seed=p["seed"], device=p["device"])
+def run_train(ctx: JobContext, job: Job, p: TrainParams) -> dict:
+    cfg = TrainConfig(**p.shared_with(TrainConfig))  # every field the params have is theirs
     with ctx.db.session() as s:
-        anns = exportable(s, sources=tuple(AnnotationSource(x) for x in p["sources"]),
-                          min_human_reward=p.get("min_human_reward"))
-        if p["max_samples"]:
-            anns = anns[: p["max_samples"]]
+        anns = exportable(s, sources=tuple(AnnotationSource(x) for x in p.sources),
+                          min_human_reward=p.min_human_reward)
+        if p.max_samples:
+            anns = anns[: p.max_samples]
         if len(anns) < 2:
-            raise InvalidInput(f"only {len(anns)} labelled images from {p['sources']}; "
+            raise InvalidInput(f"only {len(anns)} labelled images from {p.sources}; "
                                f"label more (or run a label-oracle job) first")
         data = to_arrays(list(samples(anns, ctx.store, ctx.settings)), cfg.image_size,
                          ctx.settings.grasp_radius_px, cfg.crop_side, cfg.min_grasp_radius)
     train, val = split(data, cfg.val_fraction, cfg.seed)
     pn = None
-    if p["pn_from"]:
+    if p.pn_from:
         with ctx.db.session() as s:
-            row = learned_policy(s, p["pn_from"])
+            row = learned_policy(s, p.pn_from)
         if row is None:
-            raise InvalidInput(f"pn_from: no learned policy {p['pn_from']!r}")
-        pn, _, pn_cfg, _ = load_checkpoint(ctx.store.path(row.checkpoint), name=p["pn_from"])
+            raise InvalidInput(f"pn_from: no learned policy {p.pn_from!r}")
+        pn, _, pn_cfg, _ = load_checkpoint(ctx.store.path(row.checkpoint), name=p.pn_from)
         if (pn_cfg.image_size, pn_cfg.pn_width, pn_cfg.crop_side) != (
                 cfg.image_size, cfg.pn_width, cfg.crop_side):
             raise InvalidInput("pn_from: that PN was trained at another image size, width or crop")
@@ -67,8 +61,8 @@ def run_train(ctx: JobContext, job: Job) -> dict:
     pn_val = trained.curves["pn"]["val_loss"]
     summary = {"samples": trained.samples, "seconds": trained.seconds,
                "val_mse": an["val_mse"][-1], "val_outside": an["val_outside"][-1],
-               "pn_val_loss": pn_val[-1] if pn_val else None, "pn_from": p["pn_from"]}
-    name = register_trained(ctx.db, ctx.store, name=p["name"], job_id=job.id,
+               "pn_val_loss": pn_val[-1] if pn_val else None, "pn_from": p.pn_from}
+    name = register_trained(ctx.db, ctx.store, name=p.name, job_id=job.id,
                             save=lambda path: save_checkpoint(path, trained, cfg),
                             config=asdict(cfg), summary=summary, curves=trained.curves)
     return {"policy": name, **summary}

@@ -1,8 +1,16 @@
-"""Job kinds and their parameters. Each kind validates its own params; errors say what is wrong."""
+"""Job kinds and their parameters: the one owner of every parameter and its default.
+
+Each kind's params model validates its own params (errors say what is wrong) and says what the
+queue needs of it: its size (`units`), whether it shards, which quota it counts against and the
+learned policies it names. The service validates a job's params once, when the job is created,
+and stores them with every default filled in; the worker parses the stored params into the
+same model once, when it starts the job (`parse_stored`), and runs it on the typed model: no
+code past this module restates a default."""
 
 from __future__ import annotations
 
-from typing import Annotated, ClassVar, Literal, TypedDict, cast
+import dataclasses
+from typing import Annotated, Any, ClassVar, Literal, TypedDict, cast
 
 from pydantic import (
     BaseModel,
@@ -15,7 +23,6 @@ from pydantic import (
 
 from flatcell.errors import InvalidInput
 from flatcell.fields import INT32_MAX, Text
-from flatcell.policies import BUILTIN
 from flatcell.seedlists import SEED_LIMIT
 
 FabricCode = Literal["I", "II", "III", "IV"]
@@ -23,11 +30,37 @@ Tier = Literal["buckles", "corner"]
 Source = Literal["human", "oracle"]
 
 
-class _Params(BaseModel):
+class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+
+class JobParams(_Strict):
+    """A job kind's params. What the queue asks of every kind; a kind overrides what differs."""
+
     # True: queued by the system itself, not offered in the dashboard's "New job" form
     # (GET /api/job-kinds still lists it, marked internal).
     internal: ClassVar[bool] = False
+    # True: a job of more than FLATCELL_SHARD_TRIALS units is queued as shards of trials.
+    shardable: ClassVar[bool] = False
+    # The per-job limit the API holds its size to (FLATCELL_MAX_JOB_IMAGES / _TRIALS); None:
+    # no limit. `quota_field`: the field its size grows with, which forms bound by the quota.
+    quota: ClassVar[Literal["images", "trials"] | None] = None
+    quota_field: ClassVar[str | None] = None
+
+    def units(self) -> int:
+        """The job's size, its progress denominator: images, trials or epochs."""
+        return 1
+
+    def learned_policies(self) -> list[str]:
+        """The policies it names (learned ones are looked up when the job is created)."""
+        return []
+
+    def shared_with(self, config: Any) -> dict[str, Any]:
+        """Its values of the fields the dataclass ``config`` has too, by name: what a job hands
+        on to a library's config (TrainConfig, RLConfig), so the config's own defaults never
+        stand in for the job's."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(config)
+                if f.name in type(self).model_fields}
 
 
 # Trials keep their seed in a 32-bit column (flatcell.seedlists.SEED_LIMIT): a job's seeds,
@@ -86,6 +119,8 @@ def parse_learned(name: str) -> tuple[str, LearnedOptions]:
 def _known_policy(name: str) -> str:
     """Built-ins by name; learned checkpoints as learned/NAME@VERSION, with options (checked
     against the database when the job is created)."""
+    from flatcell.policies import BUILTIN  # numpy and OpenCV: not for the CLI's start
+
     if name in BUILTIN:
         return name
     if name.startswith(LEARNED_PREFIX) and "@" in name:
@@ -95,7 +130,7 @@ def _known_policy(name: str) -> str:
                      f"or a trained learned/NAME@VERSION")
 
 
-class Fault(_Params):
+class Fault(_Strict):
     """A fault drill before this operation (tests, rehearsals): ``nan`` corrupts the simulation
     (the step is unstable, the trial fails), ``unreachable`` makes the arms refuse the move (the
     policy tries again). Cells without fault drills refuse the job."""
@@ -105,13 +140,18 @@ class Fault(_Params):
     kind: Literal["nan", "unreachable"] = "nan"
 
 
-class GenerateParams(_Params):
+class GenerateParams(JobParams):
     """Render `count` seeded deformed fabrics into the labelling queue."""
 
+    quota: ClassVar[Literal["images", "trials"] | None] = "images"
+    quota_field: ClassVar[str | None] = "count"
     count: int = Field(ge=1, le=100_000)
     fabric: FabricCode = "I"
     tier: Tier = "buckles"
     seed_start: SeedStart = 0
+
+    def units(self) -> int:
+        return self.count
 
     @model_validator(mode="after")
     def _seeds(self) -> GenerateParams:
@@ -123,7 +163,10 @@ class LabelOracleParams(GenerateParams):
     """Like generate, and the simulation oracle labels each image (source: oracle)."""
 
 
-class EpisodeParams(_Params):
+class EpisodeParams(JobParams):
+    shardable: ClassVar[bool] = True
+    quota: ClassVar[Literal["images", "trials"] | None] = "trials"
+    quota_field: ClassVar[str | None] = "trials"
     policy: PolicyName
     trials: int = Field(ge=1, le=10_000)
     fabric: FabricCode = "I"
@@ -141,6 +184,16 @@ class EpisodeParams(_Params):
     @classmethod
     def _policy(cls, v: str) -> str:
         return _known_policy(v)
+
+    def units(self) -> int:
+        return self.trials
+
+    def learned_policies(self) -> list[str]:
+        return [self.policy]
+
+    def fault_before(self, trial: int) -> Fault | None:
+        """The fault drill of this trial, if it has one."""
+        return self.fault if self.fault is not None and self.fault.trial == trial else None
 
 
 class FlattenParams(EpisodeParams):
@@ -169,10 +222,18 @@ class CollectParams(EpisodeParams):
                              f"({self.branches})")
         return self
 
+    @property
+    def exploration_trials(self) -> int:
+        """The first trials, which add N(0, sigma_px²) px to each coordinate."""
+        return int(round(self.explore_fraction * self.trials))
 
-class EvaluateParams(_Params):
+
+class EvaluateParams(JobParams):
     """The paper's protocol: every policy on the same stored seeds, per fabric type."""
 
+    shardable: ClassVar[bool] = True
+    quota: ClassVar[Literal["images", "trials"] | None] = "trials"
+    quota_field: ClassVar[str | None] = "seeds"  # one policy on one fabric: its seeds
     policies: list[PolicyName] = Field(min_length=1, max_length=16)
     fabrics: list[FabricCode] = Field(default_factory=lambda: list[FabricCode](["I"]),
                                       min_length=1)
@@ -199,8 +260,24 @@ class EvaluateParams(_Params):
             raise ValueError("a fabric is listed twice")
         return v
 
+    def seeds_of(self, stored: list[int]) -> list[int]:
+        """The seeds its trials run on: the stored list's, or its first `seeds`."""
+        return stored[: self.seeds or None]
 
-class TrainParams(_Params):
+    def trials_over(self, stored_seeds: int) -> int:
+        """Its trials, on a seed list of this many seeds."""
+        return len(self.policies) * len(self.fabrics) * min(self.seeds or stored_seeds,
+                                                            stored_seeds)
+
+    def units(self) -> int:
+        # Until its seed list is read (flatcell.jobs.validation), all it knows: `seeds`.
+        return len(self.policies) * len(self.fabrics) * (self.seeds or 0)
+
+    def learned_policies(self) -> list[str]:
+        return list(self.policies)
+
+
+class TrainParams(JobParams):
     """Imitation learning of PN then AN from labelled images; registers a policy version."""
 
     name: str = Field("pa", min_length=1, max_length=48, pattern=r"^[A-Za-z0-9_-]+$")
@@ -248,8 +325,11 @@ class TrainParams(_Params):
             raise ValueError("image_size must be a multiple of 16 (four 2× poolings)")
         return v
 
+    def units(self) -> int:
+        return self.pn_epochs + self.an_epochs
 
-class ExecuteLabelParams(_Params):
+
+class ExecuteLabelParams(JobParams):
     """Internal (queued by the annotation service, never by clients): carry out a submitted
     label on the simulated cell from its image's start, one operation."""
 
@@ -257,7 +337,12 @@ class ExecuteLabelParams(_Params):
     annotation_id: int = Field(ge=1, le=2**63 - 1)
 
 
-class RLParams(_Params):
+# An rl job's critic pre-training when it leaves pretrain_epochs to the worker (null) and the
+# parent has no critic (round 1); a parent with a critic (round 2) continues without.
+ROUND1_PRETRAIN_EPOCHS = 30
+
+
+class RLParams(JobParams):
     """One round of joint RL (paper §3.3) from a learned policy and the tuples of collect jobs;
     registers learned/NAME@VERSION whose parent is ``parent``."""
 
@@ -267,8 +352,8 @@ class RLParams(_Params):
     name: str = Field("rl", min_length=1, max_length=48, pattern=r"^[A-Za-z0-9_-]+$")
     pretrain_epochs: int | None = Field(
         None, ge=0, le=1000, description="critic pre-training on the exploration tuples; "
-        "null: 30 for a parent without a critic (round 1), 0 when the round starts from the "
-        "parent's critic (round 2)")
+        f"null: {ROUND1_PRETRAIN_EPOCHS} for a parent without a critic (round 1), 0 when the "
+        "round starts from the parent's critic (round 2)")
     joint_epochs: int = Field(3, ge=1, le=1000, description="passes over the exploitation "
                               "tuples of joint actor-critic training")
     alpha: float = Field(1.0, ge=0, le=100, description="TD3+BC's α: the normalised Q's "
@@ -310,12 +395,18 @@ class RLParams(_Params):
             raise ValueError("a collect job is listed twice")
         return v
 
+    def units(self) -> int:  # pre-training's length is known once the parent is loaded
+        return (self.pretrain_epochs or 0) + self.joint_epochs
+
+    def learned_policies(self) -> list[str]:
+        return [self.parent]
+
 
 # Kinds only the core queues (POST /api/jobs refuses them); workers run them first.
-INTERNAL_KINDS: dict[str, type[_Params]] = {"execute-label": ExecuteLabelParams}
+INTERNAL_KINDS: dict[str, type[JobParams]] = {"execute-label": ExecuteLabelParams}
 
 
-KINDS: dict[str, type[_Params]] = {
+KINDS: dict[str, type[JobParams]] = {
     "train": TrainParams,
     "generate": GenerateParams,
     "flatten": FlattenParams,
@@ -326,17 +417,39 @@ KINDS: dict[str, type[_Params]] = {
 }
 
 
-def validate_params(kind: str, params: dict) -> dict:
-    """The params as stored (defaults filled in), or InvalidInput naming every problem."""
+def _problems(exc: ValidationError) -> str:
+    return "; ".join(
+        f"{'.'.join(str(p) for p in e['loc']) or 'params'}: "
+        f"{e['msg'].removeprefix('Value error, ')}"
+        for e in exc.errors()
+    )
+
+
+def parse_params(kind: str, params: dict) -> JobParams:
+    """A client's params as the kind's model (defaults filled in), or InvalidInput naming every
+    problem. Internal kinds are not a client's to ask for: an unknown kind here."""
     model = KINDS.get(kind)
     if model is None:
         raise InvalidInput(f"unknown job kind {kind!r}; choose from {sorted(KINDS)}")
     try:
-        return model.model_validate(params).model_dump(mode="json")
+        return model.model_validate(params)
     except ValidationError as exc:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc']) or 'params'}: "
-            f"{e['msg'].removeprefix('Value error, ')}"
-            for e in exc.errors()
-        )
-        raise InvalidInput(f"invalid {kind} params: {problems}") from None
+        raise InvalidInput(f"invalid {kind} params: {_problems(exc)}") from None
+
+
+def validate_params(kind: str, params: dict) -> dict:
+    """The params as stored (defaults filled in), or InvalidInput naming every problem."""
+    return parse_params(kind, params).model_dump(mode="json")
+
+
+def parse_stored(kind: str, params: dict) -> JobParams:
+    """A stored job's params as its kind's model, internal kinds included: what a runner gets.
+    A field added since the job was stored takes its default here, and only here."""
+    model = KINDS.get(kind) or INTERNAL_KINDS.get(kind)
+    if model is None:
+        raise InvalidInput(f"unknown job kind {kind!r}")
+    try:
+        return model.model_validate(params)
+    except ValidationError as exc:
+        raise InvalidInput(f"the stored {kind} params are no longer valid: "
+                           f"{_problems(exc)}") from None

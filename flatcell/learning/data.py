@@ -50,16 +50,41 @@ def crop_for(mask: np.ndarray, size: int, crop_side: int | None) -> Crop:
     return Crop.around(mask, size, min_side=crop_side)
 
 
+# The clean render's fabric in grey (flat parts 0.808; slopes darker, p10 ≈ 0.57): what
+# ``canonical`` maps any fabric's grey to.
+CANONICAL_MEDIAN, CANONICAL_SPREAD = 0.808, 0.24
+
+
+def canonical(grey: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The fabric's grey mapped to the clean render's range: its median to 0.808 and its
+    median − 10th percentile (the shading's darkening) to 0.24, the table kept at 0. A dark
+    garment, a colour or another exposure look alike to the networks; the clean render is
+    left almost as it is (its statistics are the targets)."""
+    inside = mask > 0
+    if inside.sum() < 16:
+        return grey
+    v = grey[inside]
+    med, lo = float(np.median(v)), float(np.percentile(v, 10))
+    scale = CANONICAL_SPREAD / max(med - lo, 0.03)
+    out = np.clip(CANONICAL_MEDIAN + (grey - med) * scale, 0.0, 1.0)
+    return (out * inside).astype(np.float32)
+
+
 def preprocess(seg_rgb: np.ndarray, mask: np.ndarray, candidates: np.ndarray,
-               crop: Crop) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               crop: Crop, *, norm: str = "none") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Network inputs at ``crop.size``: grey I_seg in [0, 1], mask, candidate map (H×W each).
 
-    ``candidates`` are the (N, 2) candidate points in source pixels.
+    ``candidates`` are the (N, 2) candidate points in source pixels. ``norm``: "none" (the
+    paper's input) or "canonical" (the fabric's grey mapped to the clean render's range, for
+    policies trained on varied pictures; see ``canonical``).
     """
     grey = cv2.cvtColor(seg_rgb, cv2.COLOR_RGB2GRAY) if seg_rgb.ndim == 3 else seg_rgb
     grey = crop.resize(grey)
     m = crop.resize(mask, nearest=True)
-    return grey.astype(np.float32) / 255.0, m.astype(np.float32), crop.point_map(candidates)
+    g = grey.astype(np.float32) / 255.0
+    if norm == "canonical":
+        g = canonical(g, m)
+    return g, m.astype(np.float32), crop.point_map(candidates)
 
 
 def to_arrays(samples: list[Sample], size: int, grasp_radius_px: int,

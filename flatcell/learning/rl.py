@@ -28,6 +28,7 @@ with R).
 from __future__ import annotations
 
 import copy
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -47,8 +48,25 @@ Curves = dict[str, dict[str, list[float]]]
 Progress = Callable[[str, int, int, dict[str, float]], None]
 
 
-@dataclass(frozen=True)
+def spacing_unit(spacing_px: int, crop_side: int) -> float:
+    """One candidate spacing in the networks' normalised coordinates: the grid's spacing (source
+    px) over the side of the crop the networks see (source px; the whole image's without a
+    crop). A crop grown around a larger cloth is wider: there the true unit is a little
+    smaller."""
+    if spacing_px <= 0 or crop_side < spacing_px:
+        raise ValueError(f"a {spacing_px} px candidate spacing in a {crop_side} px crop")
+    return spacing_px / crop_side
+
+
+@dataclass(frozen=True, kw_only=True)
 class RLConfig:
+    """A round's settings. An rl job sets every field it shares with its params
+    (flatcell.jobs.params.RLParams, whose defaults are the job's); the defaults here serve
+    direct callers (tests, benches)."""
+
+    # The actor's imitation term is measured in candidate spacings: `spacing_unit` of the
+    # parent's crop and the deployment's grid (worker/rl.py), always given.
+    spacing_unit: float
     critic: CriticConfig = field(default_factory=CriticConfig)
     pretrain_epochs: int = 30  # 0: start joint training at once (round 2)
     joint_epochs: int = 10
@@ -58,7 +76,6 @@ class RLConfig:
     pn_lr: float = 1e-5  # the PN's decoder; 0 keeps the PN frozen
     batch: int = 32
     alpha: float = 1.0  # TD3+BC's α: the weight of the normalised Q against the imitation term
-    spacing_unit: float = 0.075  # one candidate spacing in the networks' coordinates (12/160)
     pn_anchor: float = 1.0
     # The actor's imitation target (rl_data.with_anchors): the parent's pair, or the best pair
     # tried from the state when it beat the parent's by ``anchor_margin`` of reward.
@@ -74,6 +91,10 @@ class RLConfig:
     seed: int = 0
     threads: int = 2
     device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.spacing_unit) and self.spacing_unit > 0):
+            raise ValueError(f"spacing_unit must be a positive length, not {self.spacing_unit}")
 
     def as_dict(self) -> dict:
         return {**asdict(self), "critic": self.critic.as_dict()}

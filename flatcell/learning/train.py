@@ -44,6 +44,7 @@ class TrainConfig:
     an_lr: float = 1e-4
     val_fraction: float = 0.1
     augment: bool = True  # random horizontal (left ↔ right swapped) and vertical flips
+    input_norm: str = "none"  # or "canonical": flatcell.learning.data.canonical (varied pictures)
     seed: int = 0
     device: str = "cpu"
     threads: int = 2

@@ -3,7 +3,7 @@ steps with their images, workers. Evaluation tables: routes/evaluations.py.
 
 A client key sees (list, get, events, trials, steps) and cancels only the jobs it created;
 another client's job, trial or step is a 404 like a missing one. Supervisors and admins see
-all (flatcell.jobs.service). Event streams end within seconds of their key's revocation."""
+all (flatcell.jobs.access). Event streams end within seconds of their key's revocation."""
 
 from __future__ import annotations
 
@@ -44,8 +44,8 @@ from backend.api.schemas import (
 from flatcell.config import Settings
 from flatcell.db.models import Annotator, Job, JobStatus, Role, Step, Trial, WorkerRow, utcnow
 from flatcell.errors import InvalidInput, NotFound
-from flatcell.jobs import service
-from flatcell.jobs.params import INTERNAL_KINDS, KINDS, validate_params
+from flatcell.jobs import access, service
+from flatcell.jobs.params import INTERNAL_KINDS, KINDS, EvaluateParams, JobParams, validate_params
 
 router = APIRouter(tags=["jobs"])
 EVENT_POLL_S = 0.25
@@ -69,27 +69,22 @@ def params_schema(model: type) -> dict:
     return schema
 
 
-# The field each kind's per-job quota bounds (FLATCELL_MAX_JOB_IMAGES / _TRIALS): an
-# evaluation's trials are policies × fabrics × seeds, so one policy on one fabric bounds seeds.
-QUOTA_FIELDS = {"generate": "count", "label-oracle": "count", "flatten": "trials",
-                "collect": "trials", "evaluate": "seeds"}
-
-
-def with_quota(kind: str, schema: dict, settings: Settings) -> dict:
-    """The params' schema with the quota this deployment applies as the field's maximum (what
-    create_job refuses above), so a form offers the limit a job can really have."""
-    name = QUOTA_FIELDS.get(kind)
+def with_quota(model: type[JobParams], schema: dict, settings: Settings) -> dict:
+    """The params' schema with the quota this deployment applies as the maximum of the field
+    the job's size grows with (`JobParams.quota_field`; what create_job refuses above), so a
+    form offers the limit a job can really have."""
+    name = model.quota_field
     prop = schema.get("properties", {}).get(name) if name else None
     if prop is None:
         return schema
-    images = kind in ("generate", "label-oracle")
+    images = model.quota == "images"
     limit = settings.max_job_images if images else settings.max_job_trials
     setting = "FLATCELL_MAX_JOB_IMAGES" if images else "FLATCELL_MAX_JOB_TRIALS"
     bounded = [b for b in [prop, *prop.get("anyOf", [])] if "maximum" in b]
     for b in bounded or [prop]:
         b["maximum"] = min(b.get("maximum", limit), limit)
     per_job = (f"policies × fabrics × seeds: at most {limit} trials per job ({setting})"
-               if kind == "evaluate" else f"at most {limit} per job ({setting})")
+               if issubclass(model, EvaluateParams) else f"at most {limit} per job ({setting})")
     prop["description"] = "; ".join(x for x in (prop.get("description"), per_job) if x)
     return schema
 
@@ -103,7 +98,7 @@ def job_kinds(_: JobClient, settings: SettingsDep) -> object:
     internal: true."""
     data = [JobKindPublic(kind=kind, description=(model.__doc__ or "").strip(),
                           internal=model.internal,
-                          params_schema=with_quota(kind, params_schema(model), settings))
+                          params_schema=with_quota(model, params_schema(model), settings))
             for kind, model in sorted({**KINDS, **INTERNAL_KINDS}.items())]
     return ListOf[JobKindPublic](data=data, count=len(data))
 
@@ -162,7 +157,7 @@ def list_jobs(session: ReadSession, user: JobClient, status: JobStatus | None = 
     if has_trials is not None:  # a sharded job's trials are its own (the shards run them)
         with_trials = exists().where(Trial.job_id == Job.id)
         conds.append(with_trials if has_trials else ~with_trials)
-    conds += service.visible_to(user)  # a client: its own jobs
+    conds += access.visible_to(user)  # a client: its own jobs
     rows = session.scalars(select(Job).where(*conds).order_by(Job.id.desc())
                            .offset(offset).limit(limit))
     count = session.scalar(select(func.count(Job.id)).where(*conds)) or 0
@@ -171,7 +166,7 @@ def list_jobs(session: ReadSession, user: JobClient, status: JobStatus | None = 
 
 @router.get("/jobs/{job_id}", response_model=JobPublic)
 def get_job(session: ReadSession, user: JobClient, job_id: IdPath) -> object:
-    return JobPublic.model_validate(service.get_job(session, job_id, user))
+    return JobPublic.model_validate(access.get_job(session, job_id, user))
 
 
 @router.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobPublic,
@@ -184,7 +179,7 @@ def cancel_job(db: DatabaseDep, user: JobClient, job_id: IdPath) -> JobPublic:
 
 def _may_see(session: ReadSession, user: Annotator, job_id: int) -> bool:
     try:
-        service.get_job(session, job_id, user)
+        access.get_job(session, job_id, user)
     except NotFound:
         return False
     return True
@@ -193,7 +188,7 @@ def _may_see(session: ReadSession, user: Annotator, job_id: int) -> bool:
 def _snapshot(db: DatabaseDep, user: Annotator, job_id: int,
               after_step: int) -> tuple[JobPublic, list[dict]]:
     with db.session() as s:
-        job = JobPublic.model_validate(service.get_job(s, job_id, user))
+        job = JobPublic.model_validate(access.get_job(s, job_id, user))
         rows = s.execute(
             select(Step, Trial.index, Trial.id).join(Trial, Step.trial_id == Trial.id)
             .where(Trial.job_id == job_id, Step.id > after_step).order_by(Step.id)
@@ -207,7 +202,7 @@ def _job_visible(db: DatabaseDep, user: JobClient, job_id: IdPath) -> None:
     """A 404 for a missing (or another client's) job, before a stream starts: an error raised
     inside the stream could no longer change its status."""
     with db.session() as s:
-        service.get_job(s, job_id, user)
+        access.get_job(s, job_id, user)
 
 
 @router.get("/jobs/{job_id}/events", response_class=EventSourceResponse)
@@ -243,7 +238,7 @@ async def job_events(request: Request, db: DatabaseDep, user: JobClient, job_id:
 
 @router.get("/jobs/{job_id}/trials", response_model=ListOf[TrialPublic])
 def job_trials(session: ReadSession, user: JobClient, job_id: IdPath) -> object:
-    service.get_job(session, job_id, user)
+    access.get_job(session, job_id, user)
     rows = list(session.scalars(select(Trial).where(Trial.job_id == job_id).order_by(Trial.index)))
     return ListOf[TrialPublic](data=[TrialPublic.model_validate(r) for r in rows], count=len(rows))
 
@@ -281,7 +276,7 @@ def workers(session: ReadSession, user: JobClient) -> object:
     (viewer_url, viewer_path: null; viewers are for supervisors and admins) and without a
     replay of a trial that is not its own. Supervisors and admins see every worker."""
     query = select(WorkerRow).order_by(WorkerRow.started_at)
-    scope = service.visible_to(user)
+    scope = access.visible_to(user)
     if scope:  # a worker that is on a job, and that job one the user may see
         query = query.where(WorkerRow.job_id.in_(select(Job.id).where(*scope)))
     rows = list(session.scalars(query))
@@ -311,7 +306,7 @@ def _trial_visible(session: ReadSession, user: Annotator, trial_id: int) -> bool
 
 def _recent_jobs(db: DatabaseDep, user: Annotator, limit: int) -> dict[int, JobPublic]:
     with db.session() as s:
-        rows = s.scalars(select(Job).where(*service.visible_to(user),
+        rows = s.scalars(select(Job).where(*access.visible_to(user),
                                            Job.kind.not_in(INTERNAL_KINDS))
                          .order_by(Job.id.desc()).limit(limit))
         return {r.id: JobPublic.model_validate(r) for r in rows}

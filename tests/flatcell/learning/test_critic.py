@@ -21,6 +21,7 @@ from flatcell.learning.rl import (
     anchor_discs,
     fill_grasp,
     run_round,
+    spacing_unit,
     spearman,
     within_state,
 )
@@ -28,6 +29,7 @@ from flatcell.learning.rl_data import Tuples, split_by_trial
 
 SIZE = 16
 SMALL = CriticConfig(image_size=SIZE, widths=(8, 16), fusion="gating", members=2)
+UNIT = spacing_unit(12, 160)  # a 12 px grid in a 160 px crop, as the shipped policies saw
 
 
 def states(n: int, seed: int = 0) -> dict[str, torch.Tensor]:
@@ -171,7 +173,8 @@ def test_the_pn_decoder_learns_the_anchors_discs() -> None:
     assert discs.shape == (16, 1, SIZE, SIZE)
     # Two discs of radius 2 (13 px each) centred on the points' network pixels.
     assert float(discs[0].sum()) == 26 and float(discs[0, 0, 7, 3]) == 1.0
-    cfg = RLConfig(critic=SMALL, pn_lr=1e-2, pn_imitation=1.0, pn_anchor=0.0, actor_lr=0.0)
+    cfg = RLConfig(critic=SMALL, pn_lr=1e-2, pn_imitation=1.0, pn_anchor=0.0, actor_lr=0.0,
+                   spacing_unit=UNIT)
     critic = CriticEnsemble(SMALL).eval()
     for p in pn.parameters():
         p.requires_grad_(False)
@@ -204,7 +207,8 @@ def test_a_round_logs_its_curves_and_leaves_its_inputs_alone() -> None:
     train, val = split_by_trial(data, 0.25, seed=0)
     assert not set(train.trial_ids) & set(val.trial_ids)
     before = {k: v.clone() for k, v in an.state_dict().items()}
-    cfg = RLConfig(critic=SMALL, pretrain_epochs=2, joint_epochs=2, batch=8, threads=1)
+    cfg = RLConfig(critic=SMALL, pretrain_epochs=2, joint_epochs=2, batch=8, threads=1,
+                   spacing_unit=UNIT)
     seen = []
     res = run_round(pn, an, None, train, val, cfg, lambda *a: seen.append(a[:3]))
     assert [s[:2] for s in seen] == [("critic", 1), ("critic", 2), ("joint", 3), ("joint", 4)]
@@ -219,7 +223,7 @@ def test_a_round_logs_its_curves_and_leaves_its_inputs_alone() -> None:
     # Round 2 starts from round 1's critic and skips pre-training.
     res2 = run_round(res.pn, res.an, res.critic, train, val,
                      RLConfig(critic=SMALL, pretrain_epochs=0, joint_epochs=1, batch=8,
-                              threads=1))
+                              threads=1, spacing_unit=UNIT))
     assert res2.figures["pretrain_iterations"] == 0
 
 
@@ -228,4 +232,16 @@ def test_joint_training_needs_the_policys_own_actions() -> None:
     data = fill_grasp(pn, tuples(8))
     data.explored[:] = True
     with pytest.raises(ValueError, match="no exploitation tuples"):
-        run_round(pn, an, None, data, data.subset(np.arange(0)), RLConfig(critic=SMALL))
+        run_round(pn, an, None, data, data.subset(np.arange(0)),
+                  RLConfig(critic=SMALL, spacing_unit=UNIT))
+
+
+def test_the_imitation_unit_is_one_spacing_of_the_crop_and_always_given() -> None:
+    assert UNIT == 0.075  # the shipped rounds' value (models/rl-*.pt), now derived
+    assert spacing_unit(12, 256) == 12 / 256  # a parent that saw the whole image
+    with pytest.raises(ValueError, match="12 px candidate spacing in a 8 px crop"):
+        spacing_unit(12, 8)
+    with pytest.raises(TypeError, match="spacing_unit"):
+        RLConfig(critic=SMALL)  # type: ignore[call-arg]
+    with pytest.raises(ValueError, match="positive"):
+        RLConfig(critic=SMALL, spacing_unit=0.0)

@@ -1,0 +1,204 @@
+"""A policy that keeps its decisions when the picture changes: distilled from a teacher that
+sees the clean picture of the same state.
+
+The simulator can show one cloth state twice: as the paper's clean render (white on black) and
+with a varied appearance (sim/appearance.py). The teacher (a shipped policy) sees the clean
+picture; the student — the teacher's own networks, PN, AN and critic, copied — sees the varied
+one (segmented against its background model, its grey mapped by ``canonical``) and learns to
+give the teacher's outputs: the PN map (MSE), the AN's action (MSE) and the critic's Q of the
+pairs the decision chooses among (MSE). Both see the state through the teacher's crop, so
+their outputs compare pixel for pixel; the decision is the teacher's (its shipped options).
+
+The student's clean picture is one of its training pictures too (a share ``clean_share``), so
+it keeps the teacher's clean behaviour.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from flatcell.learning.crop import Crop
+from flatcell.learning.data import crop_for, preprocess
+from flatcell.perception import Perception
+
+PAIRS = 10  # pairs per state whose Q the student learns (the decision's candidates)
+
+
+@dataclass
+class DistillArrays:
+    seg: np.ndarray  # (N, 1, S, S) student input grey (canonical)
+    mask: np.ndarray  # (N, 1, S, S)
+    candidates: np.ndarray  # (N, 1, S, S)
+    pn: np.ndarray  # (N, 1, S, S) the teacher's PN map on the clean picture
+    an: np.ndarray  # (N, 4) the teacher's AN action, unit coordinates
+    pairs: np.ndarray  # (N, PAIRS, 4) unit coordinates
+    q: np.ndarray  # (N, PAIRS) the teacher's pessimistic Q (0 where no pair)
+    has_pair: np.ndarray  # (N, PAIRS) bool
+    state: np.ndarray  # (N,) which cloth state (for a split by state)
+
+    def __len__(self) -> int:
+        return len(self.an)
+
+    def subset(self, idx: np.ndarray) -> DistillArrays:
+        return DistillArrays(**{k: v[idx] for k, v in asdict(self).items()})
+
+    def save(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, **asdict(self))
+
+    @classmethod
+    def load(cls, *paths: Path) -> DistillArrays:
+        parts = [dict(np.load(p)) for p in paths]
+        offset, merged = 0, []
+        for part in parts:  # states of different files are different states
+            part["state"] = part["state"] + offset
+            offset = int(part["state"].max()) + 1 if len(part["state"]) else offset
+            merged.append(part)
+        return cls(**{k: np.concatenate([m[k] for m in merged]) for k in merged[0]})
+
+
+@dataclass(frozen=True)
+class TeacherView:
+    """What the teacher makes of one clean picture: its crop and outputs."""
+
+    crop: Crop
+    pn: np.ndarray
+    an: np.ndarray
+    pairs: np.ndarray  # (PAIRS, 4) unit
+    q: np.ndarray
+    has_pair: np.ndarray
+
+
+def teacher_view(teacher: Any, clean: Perception) -> TeacherView:
+    """The teacher's PN map, AN action and (with a critic) the Q of its decision's pairs."""
+    pred = teacher.predict(clean)
+    an = pred.crop.to_unit(pred.action_px.reshape(2, 2)).ravel()
+    pairs = np.zeros((PAIRS, 4), np.float32)
+    q = np.zeros(PAIRS, np.float32)
+    has = np.zeros(PAIRS, bool)
+    if teacher.critic is not None:
+        teacher.reset()
+        _, qs, cands = teacher.critic_choice(clean, pred)
+        for i, (p, v) in enumerate(list(zip(cands, qs, strict=True))[:PAIRS]):
+            pairs[i] = pred.crop.to_unit(p.reshape(2, 2)).ravel()
+            q[i], has[i] = v, True
+    return TeacherView(pred.crop, pred.pn_map.astype(np.float32), an.astype(np.float32), pairs,
+                       q, has)
+
+
+def sample_arrays(views: list[tuple[int, TeacherView, Perception]]) -> DistillArrays:
+    """Student inputs (the varied perception through the teacher's crop) beside the teacher's
+    outputs, one row per (state, varied picture)."""
+    cols: dict[str, list] = {k: [] for k in DistillArrays.__dataclass_fields__}
+    for state, view, seen in views:
+        seg = seen.segmentation
+        g, m, c = preprocess(seg.seg, seg.mask, seen.candidates.all, view.crop, norm="canonical")
+        for k, v in (("seg", g[None]), ("mask", m[None]), ("candidates", c[None]),
+                     ("pn", view.pn[None]), ("an", view.an), ("pairs", view.pairs),
+                     ("q", view.q), ("has_pair", view.has_pair), ("state", state)):
+            cols[k].append(v)
+    return DistillArrays(**{k: np.stack(v) if v else np.zeros((0,)) for k, v in cols.items()})
+
+
+@dataclass(frozen=True)
+class DistillConfig:
+    epochs: int = 6
+    batch: int = 32
+    lr: float = 1e-4
+    pn_weight: float = 10.0  # the maps are small numbers: MSE × 10 weighs like the others
+    an_weight: float = 1.0
+    q_weight: float = 1.0
+    val_fraction: float = 0.1
+    seed: int = 0
+    threads: int = 2
+    critic: bool = True  # distil the critic too (RL teachers)
+    extra: dict = field(default_factory=dict)
+
+
+Progress = Callable[[int, dict[str, float]], None]
+
+
+def _losses(pn: torch.nn.Module, an: torch.nn.Module, critic: torch.nn.Module | None,
+            b: dict[str, torch.Tensor], cfg: DistillConfig) -> dict[str, torch.Tensor]:
+    grasp = pn(b["seg"], b["candidates"])
+    out = {"pn": torch.mean((grasp - b["pn"]) ** 2) * cfg.pn_weight}
+    a = an(b["seg"], grasp, b["mask"])
+    out["an"] = torch.mean((a - b["an"]) ** 2) * cfg.an_weight
+    if critic is not None and bool(b["has_pair"].any()):
+        n, k = b["has_pair"].shape
+        rows = torch.arange(n).repeat_interleave(k)
+        sel = b["has_pair"].reshape(-1)
+        rows = rows[sel]
+        acts = b["pairs"].reshape(-1, 4)[sel]
+        q = critic.pessimistic(b["seg"][rows], grasp[rows].detach(), b["mask"][rows], acts)
+        out["q"] = torch.mean((q - b["q"].reshape(-1)[sel]) ** 2) * cfg.q_weight
+    out["total"] = sum(out.values())  # type: ignore[assignment]
+    return out
+
+
+def distill(pn: torch.nn.Module, an: torch.nn.Module, critic: torch.nn.Module | None,
+            data: DistillArrays, cfg: DistillConfig,
+            progress: Progress | None = None) -> dict[str, Any]:
+    """Fine-tune the student's networks in place; returns curves and the held-out losses (a
+    tenth of the states held out)."""
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    rng = np.random.default_rng(cfg.seed)
+    states = np.unique(data.state)
+    held = set(rng.choice(states, size=max(1, int(len(states) * cfg.val_fraction)),
+                          replace=False).tolist())
+    is_val = np.array([s in held for s in data.state])
+    train, val = data.subset(np.nonzero(~is_val)[0]), data.subset(np.nonzero(is_val)[0])
+    t = {k: torch.from_numpy(np.asarray(getattr(train, k))) for k in
+         ("seg", "mask", "candidates", "pn", "an", "pairs", "q", "has_pair")}
+    v = {k: torch.from_numpy(np.asarray(getattr(val, k))) for k in t}
+    nets = [pn, an] + ([critic] if critic is not None and cfg.critic else [])
+    params = [p for net in nets for p in net.parameters()]
+    opt = torch.optim.Adam(params, lr=cfg.lr)
+    use_critic = critic if cfg.critic else None
+    curves: dict[str, list[float]] = {}
+    t0 = time.perf_counter()
+
+    def evaluate() -> dict[str, float]:
+        for net in nets:
+            net.eval()
+        with torch.no_grad():
+            parts = [_losses(pn, an, use_critic, {k: x[i:i + 64] for k, x in v.items()}, cfg)
+                     for i in range(0, len(val), 64)]
+        return {f"val_{k}": float(np.mean([float(p[k]) for p in parts if k in p]))
+                for k in parts[0]} if parts else {}
+
+    for epoch in range(cfg.epochs):
+        for net in nets:
+            net.train()
+        order = rng.permutation(len(train))
+        sums: dict[str, float] = {}
+        for i in range(0, len(order), cfg.batch):
+            idx = torch.from_numpy(order[i:i + cfg.batch])
+            losses = _losses(pn, an, use_critic, {k: x[idx] for k, x in t.items()}, cfg)
+            opt.zero_grad()
+            losses["total"].backward()
+            opt.step()
+            for k, x in losses.items():
+                sums[k] = sums.get(k, 0.0) + float(x) * len(idx)
+        row = {f"train_{k}": s / len(train) for k, s in sums.items()} | evaluate()
+        for k, x in row.items():
+            curves.setdefault(k, []).append(round(x, 6))
+        if progress is not None:
+            progress(epoch, row)
+    for net in nets:
+        net.eval()
+    return {"curves": curves, "seconds": round(time.perf_counter() - t0, 1),
+            "train_rows": len(train), "val_rows": len(val), "states": int(len(states)),
+            "final": {k: c[-1] for k, c in curves.items()}}
+
+
+def crop_of(clean: Perception, image_size: int, crop_side: int | None) -> Crop:
+    return crop_for(clean.segmentation.mask, image_size, crop_side)
