@@ -250,5 +250,3 @@ def count_jobs(session: Session, status: JobStatus | None = None) -> int:
     if status is not None:
         q = q.where(Job.status == status)
     return int(session.scalar(q) or 0)
-
-
