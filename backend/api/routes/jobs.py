@@ -205,6 +205,15 @@ def _job_visible(db: DatabaseDep, user: JobClient, job_id: IdPath) -> None:
         access.get_job(s, job_id, user)
 
 
+async def _rechecked(request: Request, checked: float) -> float | None:
+    """Every KEY_RECHECK_S of a stream: None if its key was revoked meanwhile, else when it
+    was last found live."""
+    loop = asyncio.get_running_loop()
+    if loop.time() - checked < KEY_RECHECK_S:
+        return checked
+    return loop.time() if await run_in_threadpool(key_still_live, request) else None
+
+
 @router.get("/jobs/{job_id}/events", response_class=EventSourceResponse)
 async def job_events(request: Request, db: DatabaseDep, user: JobClient, job_id: IdPath,
                      _: Annotated[None, Depends(_job_visible)]) -> AsyncIterator[ServerSentEvent]:
@@ -214,10 +223,9 @@ async def job_events(request: Request, db: DatabaseDep, user: JobClient, job_id:
     last_step, last_progress = 0, None
     checked = asyncio.get_running_loop().time()
     while True:
-        if asyncio.get_running_loop().time() - checked >= KEY_RECHECK_S:
-            if not await run_in_threadpool(key_still_live, request):
-                return  # revoked: the stream ends, and a reconnect gets a 401
-            checked = asyncio.get_running_loop().time()
+        if (live := await _rechecked(request, checked)) is None:
+            return  # revoked: the stream ends, and a reconnect gets a 401
+        checked = live
         job, steps = await run_in_threadpool(_snapshot, db, user, job_id, last_step)
         for st in steps:
             last_step = st["step_id"]
@@ -327,10 +335,9 @@ async def all_events(request: Request, db: DatabaseDep, user: JobClient,
     last: dict[int, tuple] = {}
     checked = asyncio.get_running_loop().time()
     while True:
-        if asyncio.get_running_loop().time() - checked >= KEY_RECHECK_S:
-            if not await run_in_threadpool(key_still_live, request):
-                return  # revoked: the stream ends, and a reconnect gets a 401
-            checked = asyncio.get_running_loop().time()
+        if (live := await _rechecked(request, checked)) is None:
+            return  # revoked: the stream ends, and a reconnect gets a 401
+        checked = live
         jobs = await run_in_threadpool(_recent_jobs, db, user, limit)
         for job_id in sorted(jobs):
             state = _job_state(jobs[job_id])
