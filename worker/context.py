@@ -1,5 +1,5 @@
 """What a running job can reach: the database, the image store, the cell, its 3-D viewer,
-cancellation."""
+its policies, cancellation."""
 
 from __future__ import annotations
 
@@ -12,6 +12,8 @@ from typing import Any
 from flatcell.cell import Cell, FrameSource
 from flatcell.config import Settings
 from flatcell.db.session import Database
+from flatcell.policies import Policy
+from flatcell.policies.registry import PolicyCache, load_policy
 from flatcell.storage import Store
 
 log = logging.getLogger("flatcell.worker")
@@ -40,6 +42,7 @@ class JobContext:
     urgent: Callable[[], None] | None = None
     cancelled: threading.Event = field(default_factory=threading.Event)
     lost: threading.Event = field(default_factory=threading.Event)
+    _policies: PolicyCache | None = field(default=None, repr=False)
 
     def check(self) -> None:
         """Raise if the job must stop: called between operations and inside the simulation."""
@@ -54,6 +57,14 @@ class JobContext:
         self.check()
         if self.urgent is not None:
             self.urgent()
+
+    def policy(self, name: str) -> Policy:
+        """The named policy (flatcell.policies.registry.load_policy), loaded once per job and
+        reset each time it is asked for again: a trial starts as with a fresh load."""
+        if self._policies is None:
+            self._policies = PolicyCache(lambda n: load_policy(
+                n, db=self.db, store=self.store, settings=self.settings, cell=self.cell))
+        return self._policies.get(name)
 
     def cell(self) -> Cell:
         """The worker's cell (made once per worker, reused across jobs and fabrics)."""

@@ -13,15 +13,12 @@ from dataclasses import dataclass
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 
-from flatcell.cell import SUCCESS_COVERAGE, Action, Observation, OracleAccess, Snapshots
+from flatcell.cell import SUCCESS_COVERAGE, Action, Observation, Snapshots
 from flatcell.db.models import Step, StepBranch, Trial, utcnow
 from flatcell.episode import Episode, Seeing, Transition
-from flatcell.errors import InvalidInput
 from flatcell.images import encode_png
-from flatcell.jobs.params import LEARNED_PREFIX, parse_learned
 from flatcell.perception import Perception
-from flatcell.policies import ORACLE, Policy, make_policy
-from flatcell.policies.registry import learned_policy
+from flatcell.policies import Policy
 from flatcell.storage import Store
 from worker.branches import try_branches
 from worker.context import JobContext, LeaseLost
@@ -44,23 +41,8 @@ class TrialSpec:
 
 
 def policy_for(ctx: JobContext, name: str) -> Policy:
-    if name.startswith(LEARNED_PREFIX):
-        from flatcell.policies.learned import LearnedPolicy
-
-        with ctx.db.session() as s:
-            row = learned_policy(s, name)
-        if row is None:
-            raise InvalidInput(f"unknown policy {name!r}")
-        # The options the name asks for; the rest are the checkpoint's own.
-        return LearnedPolicy(ctx.store.path(row.checkpoint), name=name,
-                             version=str(row.version), **parse_learned(name)[1])
-    if name == ORACLE:  # it sees the grid the labelling page shows
-        cell = ctx.cell()
-        if not isinstance(cell, OracleAccess):
-            raise InvalidInput(f"the oracle needs a simulated cell; this worker's is {cell.kind}")
-        return cell.oracle(spacing_px=ctx.settings.candidate_spacing_px,
-                           band_px=ctx.settings.center_band_px)
-    return make_policy(name)
+    """The job's policy of that name: loaded once per job (`JobContext.policy`)."""
+    return ctx.policy(name)
 
 
 def seeing(ctx: JobContext) -> Seeing:
@@ -99,9 +81,8 @@ def step_row(ctx: JobContext, trial_id: int, t: Transition) -> Step:
 
 
 def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
-    """Run (or resume, or skip if finished) one trial of a job."""
-    cell = ctx.cell()
-    policy = policy_for(ctx, spec.policy)
+    """Run (or resume, or skip if finished) one trial of a job. The policy is the job's
+    (loaded once per job, reset for this trial), asked for only once the trial needs running."""
     with ctx.db.session(write=True) as s:
         trial = s.scalar(select(Trial).where(Trial.job_id == job_id, Trial.index == spec.index))
         if trial is not None and trial.status != "running":
@@ -109,6 +90,8 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
         last = s.scalar(select(Step).where(Step.trial_id == trial.id).order_by(
             Step.index.desc()).limit(1)) if trial else None
         start, state = (0, None) if last is None else (last.index + 1, last.state)
+    cell = ctx.cell()
+    policy = ctx.policy(spec.policy)
     if last is None:
         obs = cell.reset(spec.seed, spec.fabric, spec.tier)
     else:

@@ -13,7 +13,7 @@ from flatcell.jobs.params import TrainParams
 from flatcell.jobs.queue import set_progress
 from flatcell.learning.data import split, to_arrays
 from flatcell.learning.train import TrainConfig, load_checkpoint, save_checkpoint, train_both
-from flatcell.policies.registry import learned_policy, register_trained
+from flatcell.policies.registry import checkpoint_file, learned_policy, register_trained
 from worker.context import JobContext
 
 
@@ -36,7 +36,7 @@ def run_train(ctx: JobContext, job: Job, p: TrainParams) -> dict:
             row = learned_policy(s, p.pn_from)
         if row is None:
             raise InvalidInput(f"pn_from: no learned policy {p.pn_from!r}")
-        pn, _, pn_cfg, _ = load_checkpoint(ctx.store.path(row.checkpoint), name=p.pn_from)
+        pn, _, pn_cfg, _ = load_checkpoint(checkpoint_file(ctx.store, row), name=p.pn_from)
         if (pn_cfg.image_size, pn_cfg.pn_width, pn_cfg.crop_side) != (
                 cfg.image_size, cfg.pn_width, cfg.crop_side):
             raise InvalidInput("pn_from: that PN was trained at another image size, width or crop")

@@ -21,9 +21,9 @@ from backend.api.schemas import CandidatePublic, SuggestionPublic
 from flatcell.config import Settings
 from flatcell.db.session import Database
 from flatcell.images import read_png
-from flatcell.jobs.params import LEARNED_PREFIX, parse_learned
-from flatcell.perception import perceive
-from flatcell.policies.registry import learned_policy
+from flatcell.jobs.params import LEARNED_PREFIX
+from flatcell.perception import PerceptionSettings, perceive
+from flatcell.policies.registry import load_policy
 from flatcell.storage import Store
 
 log = logging.getLogger("flatcell.suggest")
@@ -63,17 +63,10 @@ class Suggester:
             try:
                 if not self.name.startswith(LEARNED_PREFIX):
                     raise ValueError("the suggester must be a learned/NAME@VERSION policy")
-                with self.db.session() as s:
-                    row = learned_policy(s, self.name)
-                    if row is None:
-                        raise ValueError("no trained checkpoint of that name and version")
-                    path, version = self.store.path(row.checkpoint), str(row.version)
-                from flatcell.policies.learned import LearnedPolicy  # torch: only when used
-
                 # No memory across images: each suggestion is the policy's first decision.
-                options = parse_learned(self.name)[1]
-                options["avoid_repeats"] = False
-                self._policy = LearnedPolicy(path, name=self.name, version=version, **options)
+                self._policy = load_policy(self.name, db=self.db, store=self.store,
+                                           settings=self.settings,
+                                           overrides={"avoid_repeats": False})
             except Exception as exc:  # noqa: BLE001 - logged once; labelling goes on without
                 self._failed = f"{type(exc).__name__}: {exc}"
                 log.error("suggester %s disabled: %s", self.name, self._failed)
@@ -93,8 +86,7 @@ class Suggester:
         try:
             rgb = read_png(self.store.image_path(image.sha256))
             seen = perceive(rgb, full_area_px=image.full_area_px,
-                            spacing_px=self.settings.candidate_spacing_px,
-                            band_px=self.settings.center_band_px)
+                            settings=PerceptionSettings.of(self.settings))
             with self._lock:  # one decision at a time: torch's threads are the CPU's
                 action = policy.act(seen, np.random.default_rng(image.id))
         except Exception:

@@ -21,6 +21,7 @@ from flatcell.db.models import PolicyVersion, TrainingMetric
 from flatcell.errors import InvalidInput
 from flatcell.learning import CHECKPOINT_FORMAT
 from flatcell.policies.registry import (
+    checkpoint_file,
     file_sha256,
     learned_policy,
     next_version,
@@ -66,7 +67,7 @@ def register_shipped(session: Session, data_dir: Path, *,
         version = item.version
         held = learned_policy(session, item.policy_name)
         if held is not None:
-            copy = Store(data_dir).path(held.checkpoint)
+            copy = checkpoint_file(Store(data_dir), held)
             if held.sha256 is None and copy.exists() and file_sha256(copy) == sha:
                 held.sha256 = sha  # registered before hashes were recorded: the same file
                 continue
@@ -79,8 +80,9 @@ def register_shipped(session: Session, data_dir: Path, *,
                     f"{item.policy_name} keeps its weights")
         blob = torch.load(item.path, map_location="cpu", weights_only=True)
         rel = Store.checkpoint_rel(item.name, version)
-        (data_dir / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(item.path, data_dir / rel)
+        dest = Store(data_dir).path(rel)  # where checkpoint_file finds it
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(item.path, dest)
         rl = {"critic": True, "parent": blob["summary"].get("parent"), "rl": blob["rl"]} \
             if "critic" in blob else {}
         row = register_policy_version(
@@ -102,7 +104,8 @@ def pack(session: Session, data_dir: Path, policy: str, out: Path, *,
     row = learned_policy(session, policy)
     if row is None:
         raise InvalidInput(f"unknown policy {policy!r}")
-    blob = torch.load(data_dir / row.checkpoint, map_location="cpu", weights_only=True)
+    blob = torch.load(checkpoint_file(Store(data_dir), row), map_location="cpu",
+                      weights_only=True)
     half = {net: {k: v.half() if v.is_floating_point() else v for k, v in blob[net].items()}
             for net in ("pn", "an", "critic") if net in blob}
     extra = {k: blob[k] for k in ("critic_config", "rl") if k in blob}  # RL policies
