@@ -58,11 +58,30 @@ def _show_decision(ctx: JobContext, obs: Observation, seen: Perception, policy: 
              pn_map=policy.last_map)
 
 
-def step_row(ctx: JobContext, trial_id: int, t: Transition) -> Step:
-    """The Step row of one transition, its images and replay stored."""
+class StepImages:
+    """A trial's step images, each encoded and stored once: one step's after is the next one's
+    before (the same Observation), and a step that was not carried out keeps its before."""
+
+    def __init__(self, store: Store) -> None:
+        self.store = store
+        self._last: tuple[Observation, str] | None = None
+
+    def put(self, obs: Observation) -> str:
+        if self._last is not None and self._last[0] is obs:
+            return self._last[1]
+        sha = self.store.put_step_png(encode_png(obs.image))
+        self._last = (obs, sha)
+        return sha
+
+
+def step_row(ctx: JobContext, trial_id: int, t: Transition,
+             images: StepImages | None = None) -> Step:
+    """The Step row of one transition, its images and replay stored (through ``images``, a
+    trial's, each image once)."""
+    images = images or StepImages(ctx.store)
     o = t.outcome
     step = Step(trial_id=trial_id, index=t.index,
-                before_sha=ctx.store.put_step_png(encode_png(t.observation.image)),
+                before_sha=images.put(t.observation),
                 coverage_before=t.seen.coverage, action_px=t.action.as_array().tolist(),
                 action_table_m=None if o.table_points is None else o.table_points.round(5).tolist(),
                 noise_px=None if t.noise_px is None else t.noise_px.round(3).tolist(),
@@ -74,7 +93,7 @@ def step_row(ctx: JobContext, trial_id: int, t: Transition) -> Step:
         t.recording.save(ctx.store.path(rel))
         step.replay_file = rel
     if t.next_observation is not None and t.next_seen is not None:
-        step.after_sha = ctx.store.put_step_png(encode_png(t.next_observation.image))
+        step.after_sha = images.put(t.next_observation)
         step.coverage_after = t.next_seen.coverage
         step.reward = t.reward
     return step
@@ -99,11 +118,12 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
             cell.restore(state)
         obs = cell.observe()  # a cell without snapshots: as the camera sees it now
     see = seeing(ctx)
+    first = see(obs)  # the episode's first perception too (see_first)
     if trial is None:
         with ctx.db.session(write=True) as s:
             trial = Trial(job_id=job_id, index=spec.index, policy=policy.name,
                           policy_version=policy.version, fabric=spec.fabric, tier=spec.tier,
-                          seed=spec.seed, initial_coverage=see(obs).coverage, status="running")
+                          seed=spec.seed, initial_coverage=first.coverage, status="running")
             s.add(trial)
 
     trial_id = trial.id  # the number the dashboard, the API and replays give the trial
@@ -128,13 +148,20 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
                                        sigma_px=spec.branch_sigma_px,
                                        proposals=proposals(seen, spec.branch_top))
 
+    def see_first(o: Observation, last: Perception | None = None) -> Perception:
+        """The episode's perceptions, its first (of ``obs``) the one already made."""
+        return first if o is obs else see(o, last)
+
     episode = Episode(cell, policy, seed=spec.seed, trial_index=spec.index, max_ops=spec.max_ops,
-                      see=see, sigma_px=spec.sigma_px, fault=(spec.fault_step, spec.fault_kind),
+                      see=see_first, sigma_px=spec.sigma_px,
+                      fault=(spec.fault_step, spec.fault_kind),
+                      record_fps fault=(spec.fault_step, spec.fault_kind),
                       record_fps=ctx.settings.replay_fps, check=ctx.check, on_decision=decided)
+    images = StepImages(ctx.store)
     for t in episode.run(obs, start=start):
         if t.next_seen is not None:
             show(t.index, t.next_seen.coverage, t.reward)
-        step = step_row(ctx, trial.id, t)
+        step = step_row(ctx, trial.id, t, images)
         ctx.check()
         try:
             with ctx.db.session(write=True) as s:

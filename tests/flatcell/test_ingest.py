@@ -99,3 +99,34 @@ def test_a_mask_larger_than_the_flat_fabric_is_full_coverage_not_more(
         image, _ = ingest(s, store, encode(rgb, ".png"), small_flat, source="upload")
         assert image.mask_area_px > image.full_area_px == 16384
         assert image.coverage == 1.0
+
+
+def test_a_render_is_prepared_as_its_png_would_be_and_stored_once(
+    db: Database, store: Store, settings: Settings
+) -> None:
+    """`prepare_render` (the generate job's): the row and the working image `prepare` gives the
+    render's PNG, without the PNG's decode and second encode; one file, no separate original."""
+    from flatcell.images import encode_png
+    from flatcell.ingest import files_first, prepare, prepare_render
+    from flatcell.synth import synth_fabric
+
+    rgb = synth_fabric(7).image
+    render, via_png = prepare_render(rgb, settings), prepare(encode_png(rgb), settings)
+    assert render.sha256 == via_png.sha256 and render.working_png == via_png.working_png
+    assert (render.area_px, render.centroid) == (via_png.area_px, via_png.centroid)
+    assert np.array_equal(render.left, via_png.left)
+    assert np.array_equal(render.right, via_png.right)
+    with files_first(store, render), db.session(write=True) as s:
+        image, created = ingest(s, store, render, settings, source="sim")
+        assert created and image.sha256 == render.sha256
+    assert store.image_path(render.sha256).read_bytes() == render.working_png
+    assert not store.originals.exists() or not any(store.originals.rglob("*"))
+
+    # A transaction that fails after the files were stored takes this call's files with it.
+    other = prepare_render(synth_fabric(8).image, settings)
+    with pytest.raises(RuntimeError, match="later"), files_first(store, other), \
+            db.session(write=True) as s:
+        ingest(s, store, other, settings, source="sim")
+        raise RuntimeError("something later in the transaction")
+    assert not store.image_path(other.sha256).exists()
+    assert store.image_path(render.sha256).exists() and count(db, Image) == 1
