@@ -11,6 +11,12 @@ Pacing: the simulation only copies the state into `latest` when a frame is due (
 viser coalesces queued updates of the same property, so each client gets the newest frame it
 can take. Replays of stored steps play through the same drawing code.
 
+Threads: the job thread feeds frames, the status and decisions, the publisher draws and plays
+replays, the GUI thread takes Back to live. Every write to the overlays and the status line
+holds one lock (`_overlay`): viser retires a handle when its node is re-created, so a write to
+one from another thread could land on a removed handle and raise, and a replay's start could
+be overdrawn by a live status or decision checked just before it.
+
 viser has no authentication: bind it to loopback; the API proxies it for supervisors.
 """
 
@@ -110,7 +116,10 @@ class CellViewer:
                                         verbose=False)
         self.period = 1.0 / fps
         self.kin = DualArmKinematics()
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # _latest and _player
+        # Held by every write to the overlays (points, pulls, candidates, PN map) and to the
+        # status line and replay banner, and by what decides between live and replay.
+        self._overlay = threading.RLock()
         self._latest: Frame | None = None
         self._next_capture = 0.0
         self.frames_captured = 0
@@ -253,9 +262,10 @@ class CellViewer:
             if reward is not None:
                 lines.append(f"Reward {reward:+.3f}")
             content = "  \n".join(lines)
-        self._live_status = content
-        if not self.replaying:
-            self.gui_status.content = content
+        with self._overlay:
+            self._live_status = content
+            if not self.replaying:
+                self.gui_status.content = content
 
     def show_observation(self, image: np.ndarray) -> None:
         """The camera's last picture, on its frustum."""
@@ -267,14 +277,20 @@ class CellViewer:
                       pn_map: np.ndarray | None = None) -> None:
         """The policy's choice: candidates (left, right), chosen points, pulls, its PN map.
         During a replay it is kept and drawn when live resumes."""
-        self._live_decision = (calibration, action, candidates_px, pn_map)
-        if self.replaying:
-            return
-        self._draw_decision(calibration, action, candidates_px, pn_map)
+        with self._overlay:
+            self._live_decision = (calibration, action, candidates_px, pn_map)
+            if not self.replaying:
+                self._draw_decision(calibration, action, candidates_px, pn_map)
 
     def _draw_decision(self, calibration: Calibration, action: Action,
                        candidates_px: tuple[np.ndarray, np.ndarray] | None,
                        pn_map: np.ndarray | None) -> None:
+        with self._overlay:
+            self._draw_decision_locked(calibration, action, candidates_px, pn_map)
+
+    def _draw_decision_locked(self, calibration: Calibration, action: Action,
+                              candidates_px: tuple[np.ndarray, np.ndarray] | None,
+                              pn_map: np.ndarray | None) -> None:
         if self._candidates is not None:
             self._candidates.visible = candidates_px is not None
         if candidates_px is not None:
@@ -298,6 +314,10 @@ class CellViewer:
 
     def show_points(self, points: np.ndarray | None) -> None:
         """The chosen points (left green, right red) and the pull direction from each."""
+        with self._overlay:
+            self._show_points_locked(points)
+
+    def _show_points_locked(self, points: np.ndarray | None) -> None:
         if points is None:
             for h in self.chosen.values():
                 h.visible = False
@@ -324,6 +344,10 @@ class CellViewer:
     def _show_map(self, calibration: Calibration, pn_map: np.ndarray) -> None:
         """The PN probability map as a translucent texture lying on the table where the
         camera saw it."""
+        with self._overlay:
+            self._show_map_locked(calibration, pn_map)
+
+    def _show_map_locked(self, calibration: Calibration, pn_map: np.ndarray) -> None:
         m = np.asarray(pn_map, float)
         m = (m - m.min()) / max(float(m.max() - m.min()), 1e-9)
         h, w = m.shape
@@ -353,21 +377,28 @@ class CellViewer:
     # ---- replay ------------------------------------------------------------------------
     def play(self, clips: list[ReplayClip]) -> None:
         """Play stored steps in place of the live view; live resumes when they end. The live
-        decision's candidates and PN map are hidden meanwhile, the status says what plays."""
-        with self._lock:
-            self._player = _Player(clips)
-        self._replay_label = ""
-        if self._candidates is not None:
-            self._candidates.visible = False
-        if self._pn is not None:
-            self._pn.visible = False
-        self.show_points(None)
+        decision's candidates and PN map are hidden meanwhile, the status says what plays.
+
+        The player is handed to the publisher last, once the overlays are hidden and the
+        status and banner say Replaying: the publisher draws the clip's points as soon as it
+        has the player, and a live decision or status must not land after the check."""
+        player = _Player(clips)
         first = clips[0].label if clips else ""
-        self.gui_status.content = f"**Replaying** {first}" + (
-            f" (+{len(clips) - 1} more)" if len(clips) > 1 else "")
-        self.gui_live.visible = True
-        self.gui_replay.visible = True
-        self.set_paused(False)
+        with self._overlay:
+            if self._candidates is not None:
+                self._candidates.visible = False
+            if self._pn is not None:
+                self._pn.visible = False
+            self._show_points_locked(None)
+            self.gui_status.content = f"**Replaying** {first}" + (
+                f" (+{len(clips) - 1} more)" if len(clips) > 1 else "")
+            self.gui_replay.content = f"**Replay** {first} · 0.0 / {player.duration:.1f} s"
+            self.gui_replay.visible = True
+            self.gui_live.visible = True
+            self.set_paused(False)
+            self._replay_label = ""
+            with self._lock:
+                self._player = player
 
     def play_files(self, clips: list[tuple[Path, str, np.ndarray | None]]) -> None:
         """Play stored replay records: (file, label, chosen table points) per step."""
@@ -375,6 +406,10 @@ class CellViewer:
 
     def stop_replay(self) -> None:
         """Back to live: its status and its last decision come back."""
+        with self._overlay:
+            self._stop_replay_locked()
+
+    def _stop_replay_locked(self) -> None:
         with self._lock:
             was, self._player = self._player, None
         self.gui_live.visible = False
@@ -385,9 +420,9 @@ class CellViewer:
         self._replay_label = ""
         self.gui_status.content = self._live_status
         if self._live_decision is not None:
-            self._draw_decision(*self._live_decision)
+            self._draw_decision_locked(*self._live_decision)
         else:
-            self.show_points(None)
+            self._show_points_locked(None)
 
     @property
     def replaying(self) -> bool:
@@ -441,20 +476,25 @@ class CellViewer:
                 log.exception("viewer frame failed")
 
     def _tick(self, dt: float) -> None:
-        with self._lock:
-            player = self._player
-            frame, self._latest = (self._latest, None) if player is None else (None, self._latest)
-        if player is not None:
-            got = player.advance(dt)
-            if got is None:
-                self.stop_replay()
-                return
-            clip, frame = got
-            if clip.label != self._replay_label:
-                self._replay_label = clip.label
-                self.show_points(clip.points)
-            self.gui_replay.content = (f"**Replay** {clip.label} · "
-                                       f"{player.elapsed:.1f} / {player.duration:.1f} s")
+        # The overlay lock over the replay's part: the player read here is the one playing
+        # until its points and banner are drawn (or it is stopped), not one that Back to live
+        # or a new play() replaced meanwhile.
+        with self._overlay:
+            with self._lock:
+                player = self._player
+                frame, self._latest = ((self._latest, None) if player is None
+                                       else (None, self._latest))
+            if player is not None:
+                got = player.advance(dt)
+                if got is None:
+                    self._stop_replay_locked()
+                    return
+                clip, frame = got
+                if clip.label != self._replay_label:
+                    self._replay_label = clip.label
+                    self._show_points_locked(clip.points)
+                self.gui_replay.content = (f"**Replay** {clip.label} · "
+                                           f"{player.elapsed:.1f} / {player.duration:.1f} s")
         if frame is not None:
             self.draw(frame)
 

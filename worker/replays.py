@@ -2,8 +2,9 @@
 
 The API validates a request and bumps `workers.replay_seq`; this thread polls the worker's row
 and hands the stored steps' records to the viewer, which plays them in place of the live view.
-When the replay ends (or Back to live), it clears the row's replay_trial_id/_step_index, so the
-dashboard, which reads them from GET /api/workers, says so; a newer request is left alone.
+When the replay ends (or Back to live, or it fails to start), it clears the row's
+replay_trial_id/_step_index, so the dashboard, which reads them from GET /api/workers, says so;
+a newer request is left alone.
 """
 
 from __future__ import annotations
@@ -75,7 +76,11 @@ class ReplayWatcher:
                     continue
                 clips = replay_clips(self.db, self.settings, trial_id, step_index)
                 if clips:
-                    self.viewer.play_files(clips)
+                    try:
+                        self.viewer.play_files(clips)
+                    except Exception:  # nothing plays for it: the row must not say it does
+                        self._finished(seen)
+                        raise
                     playing = seen
                     log.info("replaying trial %s (%d steps)", trial_id, len(clips))
                 else:

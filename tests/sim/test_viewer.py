@@ -6,7 +6,7 @@ from __future__ import annotations
 import dataclasses
 import socket
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import mujoco
@@ -21,6 +21,7 @@ from sim.cell import SimCell
 from sim.meshes import box, capsule, cylinder, geom_mesh
 from sim.replay import Frame, ReplayRecorder, interpolate, load_frames
 from sim.viewer import OVERLAY_Z, CellViewer, ReplayClip, _Player
+from tests.helpers import PATIENCE_S
 
 
 @pytest.fixture(scope="module")
@@ -223,3 +224,77 @@ def test_a_replay_hides_the_live_decision_and_live_comes_back_after(viewer: Cell
         assert viewer.gui_status.content == "**Idle**: waiting for a job"
     finally:
         viewer.set_paused(False)
+
+
+def _until(check: Callable[[], object], what: str) -> None:
+    deadline = time.monotonic() + PATIENCE_S
+    while not check():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"waited {PATIENCE_S:.0f} s for {what}")
+        time.sleep(0.002)
+
+
+def test_a_replay_started_while_the_publisher_and_the_job_draw_says_replaying(
+        cell: SimCell) -> None:
+    """Issue 22: play() raced the publisher, which re-created the pull arrows under it ("Cannot
+    assign to 'visible' on a removed ArrowsHandle"), and the job thread, whose status and
+    decision landed over the replay's; the replay then ran under "Idle" and a still frame.
+    Here the publisher ticks every 2 ms and the job thread draws without pause while replays
+    start and stop: each start says Replaying, shows its own points and none of live's."""
+    import threading
+
+    obs = cell.reset(5000, "I", "buckles")
+    cal, c = obs.calibration, perceive(obs.image, full_area_px=cell.full_area_px).candidates
+    f0 = Frame.from_cell(cell)
+    frames = [f0, dataclasses.replace(f0, t=f0.t + 60.0)]  # far longer than one iteration
+    v = CellViewer(host="127.0.0.1", port=free_port(), fps=500.0)
+    errors: list[BaseException] = []
+    done = threading.Event()
+
+    def job() -> None:  # what the worker's job thread does meanwhile
+        n = 0
+        while not done.is_set():
+            n += 1
+            try:
+                v.show_status(job_id=3, kind="flatten", trial=41, step=n)
+                v.show_decision(cal, action=Action.from_array([100.0, 128, 156, 128]),
+                                candidates_px=(c.left, c.right), pn_map=np.eye(64))
+            except BaseException as e:  # noqa: BLE001  # reported by the test thread
+                errors.append(e)
+                return
+            time.sleep(0.001)
+
+    v.show_decision(cal, action=Action.from_array([100.0, 128, 156, 128]),
+                    candidates_px=(c.left, c.right), pn_map=np.eye(64))
+    def banner_says(label: str) -> Callable[[], bool]:
+        return lambda: label in v.gui_replay.content
+
+    def points_shown(points: np.ndarray) -> Callable[[], bool]:
+        return lambda: (v._pull is not None and v._pull.visible and v.chosen["left"].visible
+                        and np.allclose(v.chosen["left"].position[:2], points[0, :2], atol=1e-6))
+
+    thread = threading.Thread(target=job, daemon=True)
+    thread.start()
+    try:
+        for i in range(20):
+            label = f"trial 7 step {i}"
+            points = np.array([[-0.05 - 0.001 * i, 0.02, 0.0], [0.05, 0.02, 0.0]])
+            v.play([ReplayClip(frames, label, points)])
+            assert v.replaying
+            assert v.gui_status.content == f"**Replaying** {label}"
+            assert v._candidates is not None and not v._candidates.visible
+            assert v._pn is not None and not v._pn.visible
+            # The publisher plays it: its banner, and its own chosen points and pulls.
+            _until(banner_says(label), f"the banner of {label}")
+            _until(points_shown(points), f"the points of {label}")
+            assert v.gui_status.content == f"**Replaying** {label}"  # the job did not write
+            assert not v._candidates.visible and not v._pn.visible  # over the replay
+            assert not errors, errors
+            v.stop_replay()  # Back to live: the job's status and decision again
+            assert not v.replaying and v.gui_status.content.startswith("**Job 3** flatten")
+            assert v._candidates.visible and v._pn.visible
+        assert not errors, errors
+    finally:
+        done.set()
+        thread.join(timeout=PATIENCE_S)
+        v.close()
