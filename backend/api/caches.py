@@ -6,6 +6,7 @@ seconds, so a revoked key stops working within ``KEY_TTL_S``.
 
 from __future__ import annotations
 
+import enum
 import threading
 import time
 from collections import OrderedDict
@@ -18,6 +19,15 @@ V = TypeVar("V")
 KEY_TTL_S = 5.0
 
 
+class Missing(enum.Enum):
+    """No fresh entry (a cached value may itself be None: an unknown key)."""
+
+    MISSING = "missing"
+
+
+MISSING = Missing.MISSING
+
+
 class LRU(Generic[K, V]):
     """A thread-safe LRU map with an optional time to live."""
 
@@ -26,6 +36,17 @@ class LRU(Generic[K, V]):
         self._lock = threading.Lock()
         self.maxsize = maxsize
         self.ttl_s = ttl_s
+
+    def peek(self, key: K) -> V | Missing:
+        """The cached value if there is a fresh one, else MISSING; never loads (so it may run
+        on the event loop: it takes the lock only for a dictionary look-up)."""
+        now = time.monotonic()
+        with self._lock:
+            hit = self._data.get(key)
+            if hit is not None and (self.ttl_s is None or now - hit[0] < self.ttl_s):
+                self._data.move_to_end(key)
+                return hit[1]
+        return MISSING
 
     def get_or_load(self, key: K, load: Callable[[], V]) -> V:
         now = time.monotonic()

@@ -1,17 +1,24 @@
-"""Dependencies: settings, database sessions, the image store and the caller's key."""
+"""Dependencies: settings, database sessions, the image store and the caller's key.
+
+The cheap ones are ``async def``: FastAPI runs a plain ``def`` dependency in its thread pool,
+a hop each (a labelling request had seven), while reading app state needs no thread. The key
+is looked up in the process's key cache on the event loop; only a miss goes to a thread for
+the database.
+"""
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Iterator, Mapping
-from typing import Annotated
+from collections.abc import Callable, Coroutine, Iterator, Mapping
+from typing import Annotated, Any
 
 from fastapi import Depends, FastAPI, HTTPException, Request, Security, status
+from fastapi.concurrency import run_in_threadpool
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session
 
-from backend.api.caches import LRU
+from backend.api.caches import LRU, MISSING
 from backend.api.schemas import CandidatePublic
 from flatcell.auth import hash_key, last_use_stale, live_key, mark_used, resolve_key
 from flatcell.config import Settings
@@ -22,11 +29,11 @@ from flatcell.storage import Store
 log = logging.getLogger(__name__)
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_store(request: Request) -> Store:
+async def get_store(request: Request) -> Store:
     return request.app.state.store
 
 
@@ -34,12 +41,16 @@ def _db(request: Request) -> Database:
     return request.app.state.db
 
 
+async def get_db(request: Request) -> Database:
+    return _db(request)
+
+
 def get_read_session(request: Request) -> Iterator[Session]:
     with _db(request).session() as session:
         yield session
 
 
-def get_candidate_cache(request: Request) -> LRU[int, list[CandidatePublic]]:
+async def get_candidate_cache(request: Request) -> LRU[int, list[CandidatePublic]]:
     return request.app.state.candidate_cache
 
 
@@ -50,7 +61,7 @@ ReadSession = Annotated[Session, Depends(get_read_session)]
 # Writers open `db.session(write=True)` inside the endpoint, not as a dependency: on SQLite a
 # write session holds the process's write lock, and holding it across FastAPI's thread hops
 # (dependency entry, endpoint, dependency exit) made writers queue behind each other's hops.
-DatabaseDep = Annotated[Database, Depends(_db)]
+DatabaseDep = Annotated[Database, Depends(get_db)]
 
 
 def key_from_headers(headers: Mapping[str, str]) -> str | None:
@@ -89,6 +100,15 @@ def resolve_key_cached(app: FastAPI, key: str) -> Annotator | None:
     return app.state.key_cache.get_or_load(hash_key(key), load)
 
 
+async def resolve_key_async(app: FastAPI, key: str) -> Annotator | None:
+    """`resolve_key_cached` from the event loop: a fresh cache entry without a thread hop, the
+    database (and the key's last-use write) in the thread pool on a miss."""
+    hit = app.state.key_cache.peek(hash_key(key))
+    if hit is not MISSING:
+        return hit
+    return await run_in_threadpool(resolve_key_cached, app, key)
+
+
 KEY_RECHECK_S = 2.0  # long-lived responses (event streams) re-check their key this often
 
 
@@ -101,10 +121,6 @@ def key_still_live(request: Request) -> bool:
         return resolve_key(session, key) is not None
 
 
-def _resolve(request: Request, key: str) -> Annotator | None:
-    return resolve_key_cached(request.app, key)
-
-
 # The two ways to send a key, as the OpenAPI document's security schemes. get_current_user
 # declares them for the document; _key_from reads the same headers (key_still_live too).
 API_KEY_HEADER = APIKeyHeader(name="X-API-Key", auto_error=False,
@@ -112,7 +128,7 @@ API_KEY_HEADER = APIKeyHeader(name="X-API-Key", auto_error=False,
 BEARER = HTTPBearer(auto_error=False, description="the same key as Authorization: Bearer <key>")
 
 
-def get_current_user(
+async def get_current_user(
     request: Request,
     _header: Annotated[str | None, Security(API_KEY_HEADER)] = None,
     _bearer: Annotated[HTTPAuthorizationCredentials | None, Security(BEARER)] = None,
@@ -124,7 +140,7 @@ def get_current_user(
             "missing API key: send it as the X-API-Key header or as Authorization: Bearer <key>",
             headers={"WWW-Authenticate": "Bearer"},
         )
-    user = _resolve(request, key)
+    user = await resolve_key_async(request.app, key)
     if user is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "unknown or revoked API key",
                             headers={"WWW-Authenticate": "Bearer"})
@@ -134,10 +150,10 @@ def get_current_user(
 CurrentUser = Annotated[Annotator, Depends(get_current_user)]
 
 
-def require(*roles: Role) -> Callable[[Annotator], Annotator]:
+def require(*roles: Role) -> Callable[[Annotator], Coroutine[Any, Any, Annotator]]:
     names = " or ".join(r.value for r in roles)
 
-    def check(user: CurrentUser) -> Annotator:
+    async def check(user: CurrentUser) -> Annotator:
         if user.role not in roles:
             raise HTTPException(
                 status.HTTP_403_FORBIDDEN,

@@ -26,14 +26,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from fastapi import HTTPException
-from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, Response
 from fastapi.routing import APIRoute, iter_route_contexts
 from starlette.datastructures import Headers
 from starlette.routing import BaseRoute
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from backend.api.deps import key_from_headers, resolve_key_cached
+from backend.api.caches import LRU
+from backend.api.deps import key_from_headers, resolve_key_async
 from backend.api.errors import api_routes, needs_key, takes_upload
 from backend.api.uploads import request_too_big
 
@@ -71,6 +71,9 @@ class BodyLimit:
         self.max_bytes = max_bytes  # FLATCELL_MAX_JSON_BYTES: every route but uploads
         self.upload_bytes = max_bytes if upload_bytes is None else upload_bytes
         self._rules: list[_Rule] | None = None  # from the app's routes, at the first request
+        # (method, path) → its rule's place in _rules (-1: none), so a request matches the
+        # route regexes once per path, not on every request.
+        self._matched = LRU[tuple[str, str], int](maxsize=4096)
 
     def message(self) -> str:
         return (f"the request body is over the {self.max_bytes}-byte limit "
@@ -94,19 +97,26 @@ class BodyLimit:
         if "app" not in scope:
             return None
         path, method = scope["path"], scope["method"]
-        for rule in self.rules(scope["app"]):
-            if method in (rule.route.methods or ()) and rule.route.path_regex.match(path):
-                return rule
-        return None
+        rules = self.rules(scope["app"])
+
+        def match() -> int:
+            for i, rule in enumerate(rules):
+                if method in (rule.route.methods or ()) and rule.route.path_regex.match(path):
+                    return i
+            return -1
+
+        i = self._matched.get_or_load((method, path), match)
+        return rules[i] if i >= 0 else None
 
     async def refused(self, scope: Scope, rule: _Rule | None) -> Response | None:
-        """401 for a protected route without a live key, from the headers alone."""
+        """401 for a protected route without a live key, from the headers alone (the key cache
+        on the event loop; the database in a thread only on a miss)."""
         if rule is None or not rule.needs_key:
             return None
         key = key_from_headers(Headers(scope=scope))  # X-API-Key, else Bearer, as routes read it
         if key is not None:
             try:
-                user = await run_in_threadpool(resolve_key_cached, scope["app"], key)
+                user = await resolve_key_async(scope["app"], key)
             except Exception:
                 log.debug("key check before the body deferred to the route", exc_info=True)
                 return None

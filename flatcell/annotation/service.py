@@ -188,10 +188,13 @@ def submit_label(
                     f"the {what}{want.value} point must be a {want.value} candidate; "
                     f"candidate {cid} is on the {cand.side.value} side"
                 )
+    # Its points (and, below, its execution) set as loaded: the answer reads them after the
+    # commit without a query.
     annotation = Annotation(
         image_id=image.id, annotator_id=annotator.id, kind=AnnotationKind.label,
         source=AnnotationSource.human, left_candidate_id=left_candidate_id,
         right_candidate_id=right_candidate_id, lead_time_s=_lead_time(image, lead_time_s),
+        left=rows[left_candidate_id], right=rows[right_candidate_id], execution=None,
     )
     if suggestion is not None:
         outcome, moved = suggestion_outcome(

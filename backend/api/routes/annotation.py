@@ -37,16 +37,28 @@ from backend.api.schemas import (
 )
 from backend.api.suggest import ImageRef, Suggester
 from flatcell.annotation import labellers as labeller_stats, service
+from flatcell.config import Settings
 from flatcell.db.models import Annotator, Image, LabelExecution
+from flatcell.db.session import Database
 from flatcell.errors import NotFound
 
 router = APIRouter(prefix="/annotation", tags=["annotation"])
 
 
-def task_for(image: Image, cache: CandidateCache) -> Task:
+def task_for(session: Session, image: Image, cache: CandidateCache) -> Task:
     assert image.lease_token is not None and image.lease_expires_at is not None
     return Task(lease_token=image.lease_token, lease_expires_at=image.lease_expires_at,
-                image=with_candidates(image, cache))
+                image=with_candidates(session, image, cache))
+
+
+def _answer(db: Database, user: Annotator, settings: Settings, cache: CandidateCache,
+            image: Image | None) -> tuple[Task | None, ProgressPublic]:
+    """The task of a leased image and the labeller's progress: reads, after the write
+    transaction that leased it (its row stays loaded), so the write lock is held for the
+    lease alone."""
+    with db.session() as session:
+        task = task_for(session, image, cache) if image else None
+        return task, _progress(session, user, settings)
 
 
 def _suggester(request: Request) -> Suggester | None:
@@ -81,10 +93,9 @@ def next_task(
     with db.session(write=True) as session:
         image = service.next_image(session, user, labels_per_image=settings.labels_per_image,
                                    lease_seconds=settings.lease_seconds, exclude=exclude)
-        task = task_for(image, cache) if image else None
-        response = NextResponse(task=task, progress=_progress(session, user, settings))
-        ref = _ref(image)
-    _with_suggestion(request, response.task, ref)
+    task, progress = _answer(db, user, settings, cache, image)
+    response = NextResponse(task=task, progress=progress)
+    _with_suggestion(request, response.task, _ref(image))
     return response
 
 
@@ -110,7 +121,7 @@ def submit(db: DatabaseDep, settings: SettingsDep, user: Labeller,
             left_candidate_id=body.left_candidate_id,
             right_candidate_id=body.right_candidate_id, lead_time_s=body.lead_time_s,
             suggestion=suggested, spacing_px=settings.candidate_spacing_px)
-        return _public(annotation)
+    return _public(annotation)  # committed: the row, its points and its execution are loaded
 
 
 @router.post("/skip", status_code=201, response_model=AnnotationPublic,
@@ -128,11 +139,10 @@ def undo(request: Request, db: DatabaseDep, settings: SettingsDep, cache: Candid
     """Undo your last label or skip; its image comes back to you to label again."""
     with db.session(write=True) as session:
         undone, image = service.undo_last(session, user, lease_seconds=settings.lease_seconds)
-        task = task_for(image, cache) if image else None
-        response = UndoResponse(undone=AnnotationPublic.model_validate(undone), task=task,
-                                progress=_progress(session, user, settings))
-        ref = _ref(image)
-    _with_suggestion(request, response.task, ref)
+        undone_public = AnnotationPublic.model_validate(undone)
+    task, progress = _answer(db, user, settings, cache, image)
+    response = UndoResponse(undone=undone_public, task=task, progress=progress)
+    _with_suggestion(request, response.task, _ref(image))
     return response
 
 

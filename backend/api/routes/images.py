@@ -8,6 +8,7 @@ from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
+from sqlalchemy.orm import Session
 
 from backend.api.deps import (
     CandidateCache,
@@ -28,7 +29,7 @@ from backend.api.schemas import (
     UploadedImage,
 )
 from backend.api.uploads import read_upload_form
-from flatcell.db.models import Image, Role
+from flatcell.db.models import Candidate, Image, Role
 from flatcell.errors import InvalidInput, NotFound
 from flatcell.ingest import ingest_batch
 
@@ -42,10 +43,23 @@ def image_public(image: Image, cls: type[ImagePublic] = ImagePublic,
     return cls.model_validate({**fields, "png_url": f"/api/images/{image.id}/png", **extra})
 
 
-def with_candidates(image: Image, cache: CandidateCache) -> ImageWithCandidates:
-    """The image and its candidates; candidates never change, so they are cached."""
-    cands = cache.get_or_load(
-        image.id, lambda: [CandidatePublic.model_validate(c) for c in image.candidates])
+def candidates_of(session: Session, image_id: int, cache: CandidateCache
+                  ) -> list[CandidatePublic]:
+    """An image's candidates in id order; they never change after ingest, so they are cached
+    (a miss reads four columns, no ORM objects)."""
+    def load() -> list[CandidatePublic]:
+        rows = session.execute(select(Candidate.id, Candidate.x, Candidate.y, Candidate.side)
+                               .where(Candidate.image_id == image_id).order_by(Candidate.id))
+        return [CandidatePublic(id=i, x=x, y=y, side=side) for i, x, y, side in rows]
+
+    return cache.get_or_load(image_id, load)
+
+
+def with_candidates(session: Session, image: Image, cache: CandidateCache
+                    ) -> ImageWithCandidates:
+    """The image and its candidates, read in ``session``: the image row may come from another
+    session, closed (a write transaction's, committed: its candidates are no write's work)."""
+    cands = candidates_of(session, image.id, cache)
     return image_public(image, ImageWithCandidates, candidates=cands)  # type: ignore[return-value]
 
 
@@ -125,7 +139,7 @@ def _get(session: ReadSession, image_id: int) -> Image:
 @router.get("/{image_id}", response_model=ImageWithCandidates)
 def get_image(session: ReadSession, cache: CandidateCache, _: Labeller,
               image_id: IdPath) -> ImagePublic:
-    return with_candidates(_get(session, image_id), cache)
+    return with_candidates(session, _get(session, image_id), cache)
 
 
 @router.get("/{image_id}/png", response_class=FileResponse, responses=PNG)
