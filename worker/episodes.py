@@ -155,7 +155,6 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
     episode = Episode(cell, policy, seed=spec.seed, trial_index=spec.index, max_ops=spec.max_ops,
                       see=see_first, sigma_px=spec.sigma_px,
                       fault=(spec.fault_step, spec.fault_kind),
-                      record_fps fault=(spec.fault_step, spec.fault_kind),
                       record_fps=ctx.settings.replay_fps, check=ctx.check, on_decision=decided)
     images = StepImages(ctx.store)
     for t in episode.run(obs, start=start):
