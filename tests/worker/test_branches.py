@@ -12,7 +12,7 @@ from flatcell.db.models import Step, StepBranch, Trial
 from flatcell.db.session import Database
 from flatcell.images import read_png
 from flatcell.learning.rl_data import anchored_share, build_tuples, with_anchors
-from flatcell.perception import perceive
+from flatcell.perception import PerceptionSettings, perceive
 from flatcell.policies.shipped import register_shipped
 from flatcell.storage import Store
 from tests.worker.test_learning_jobs import run_job
@@ -44,9 +44,8 @@ def test_branches_are_stored_undone_and_become_tuples_of_their_state(
             by_step.setdefault((b.trial_id, b.step_index), []).append(b)
         assert set(by_step) == {(st.trial_id, st.index) for st in with_}
         for st in with_:
-            seen = perceive(read_png(store.step_path(st.before_sha)),
-                            full_area_px=1.0, spacing_px=settings.candidate_spacing_px,
-                            band_px=settings.center_band_px)
+            seen = perceive(read_png(store.step_path(st.before_sha)), full_area_px=1.0,
+                            settings=PerceptionSettings.of(settings))
             left = {tuple(p) for p in seen.candidates.left.tolist()}
             right = {tuple(p) for p in seen.candidates.right.tolist()}
             mine = by_step[(st.trial_id, st.index)]
