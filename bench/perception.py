@@ -7,11 +7,13 @@ pipeline's mask with the true mask (the cloth's projected triangles, with the pi
 calibration error). Good frames: the starts (a refusal there is a wrong one). Bad frames, made
 from each start: the cloth moved half out of view, the empty table, and an arm reaching over
 the cloth (the top camera otherwise never sees the arms). A frame whose perception raises
-NoFabricError counts as refused too: nothing is acted on.
+NoFabricError counts as refused too: nothing is acted on. FLATCELL_BENCH_SEEDS: seeds per set
+(default 50).
 """
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Any
 
@@ -40,10 +42,12 @@ def _refused(see: Seeing, obs: Any, last: Perception | None = None) -> bool:
 def run(*, quick: bool = False, seeds: int = 50) -> dict[str, Any]:
     from dataclasses import replace
 
+    from flatcell.config import get_settings
+    from flatcell.storage import Store
     from sim.cell import SimCell
 
-    n = 2 if quick else seeds
-    cell = SimCell()
+    n = 2 if quick else int(os.environ.get("FLATCELL_BENCH_SEEDS", str(seeds)))
+    cell = SimCell(library=Store(get_settings().data_dir).sim_library)  # starts kept
     see = Seeing()
     out: dict[str, Any] = {"seeds": n}
     t0 = time.perf_counter()

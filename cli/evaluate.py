@@ -25,16 +25,24 @@ def evaluate(
     = default(P, "seeds"),
     max_ops: Annotated[int, typer.Option(help="operations per trial at most")]
     = default(P, "max_ops"),
+    appearance: Annotated[str, typer.Option(
+        help="the simulated picture: clean, varied or a held-out set (docs/perception.md)")]
+    = default(P, "appearance"),
+    perception: Annotated[str, typer.Option(
+        help="auto (the background model when the cell has one) or white-on-black")]
+    = default(P, "perception"),
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
 ) -> None:
     """The paper's evaluation here and now: an `evaluate` job run in this process (no viewer),
     its Table 2 rows stored as a worker stores them, then printed."""
     params = {"policies": split(policies), "fabrics": split(fabrics), "tier": tier,
-              "seed_list": seed_list, "seeds": seeds, "max_ops": max_ops}
+              "seed_list": seed_list, "seeds": seeds, "max_ops": max_ops,
+              "appearance": appearance, "perception": perception}
     ran = run_job_here("evaluate", params)
     stored, result = ran.params, ran.result or {}
     out = {"job_id": ran.job_id, "seed_list": stored["seed_list"], "tier": stored["tier"],
-           "max_ops": stored["max_ops"], "rows": result.get("rows", [])}
+           "max_ops": stored["max_ops"], "appearance": stored["appearance"],
+           "perception": stored["perception"], "rows": result.get("rows", [])}
     if as_json:
         sys.stdout.write(json.dumps(out) + "\n")
         return

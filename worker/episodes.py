@@ -17,7 +17,7 @@ from flatcell.cell import SUCCESS_COVERAGE, Action, Observation, Snapshots
 from flatcell.db.models import Step, StepBranch, Trial, utcnow
 from flatcell.episode import Episode, Seeing, Transition
 from flatcell.images import encode_png
-from flatcell.perception import Perception
+from flatcell.perception import Perception, PerceptionSettings
 from flatcell.policies import Policy
 from flatcell.storage import Store
 from worker.branches import try_branches
@@ -38,6 +38,8 @@ class TrialSpec:
     branches: int = 0  # other pairs tried from each step's state (collect, sim only)
     branch_sigma_px: float = 12.0
     branch_top: int = 0  # of the branches, the learned policy's next candidate pairs
+    appearance: str = "clean"  # a set of sim/appearance.py, drawn with the seed
+    perception: str = "auto"  # or white-on-black: never the cell's background model
 
 
 def policy_for(ctx: JobContext, name: str) -> Policy:
@@ -45,9 +47,8 @@ def policy_for(ctx: JobContext, name: str) -> Policy:
     return ctx.policy(name)
 
 
-def seeing(ctx: JobContext) -> Seeing:
-    return Seeing(spacing_px=ctx.settings.candidate_spacing_px,
-                  band_px=ctx.settings.center_band_px)
+def seeing(ctx: JobContext, *, background: bool = True) -> Seeing:
+    return Seeing(PerceptionSettings.of(ctx.settings), background=background)
 
 
 def _show_decision(ctx: JobContext, obs: Observation, seen: Perception, policy: Policy,
@@ -87,7 +88,7 @@ def step_row(ctx: JobContext, trial_id: int, t: Transition,
                 noise_px=None if t.noise_px is None else t.noise_px.round(3).tolist(),
                 peak_force_n=o.peak_force_n, travel_m=o.travel_m, stop_reason=o.stop_reason,
                 error=o.error, timings_s={k: round(v, 4) for k, v in o.timings_s.items()},
-                status="ok" if o.ok else "failed", state=t.snapshot)
+                status="ok" if o.ok else "failed", state=t.snapshot, outline=t.seen.outline)
     if t.recording is not None and t.recording.usable:
         rel = Store.replay_rel(trial_id, t.index)
         t.recording.save(ctx.store.path(rel))
@@ -96,6 +97,7 @@ def step_row(ctx: JobContext, trial_id: int, t: Transition,
         step.after_sha = images.put(t.next_observation)
         step.coverage_after = t.next_seen.coverage
         step.reward = t.reward
+        step.refusal = t.next_seen.refusal
     return step
 
 
@@ -112,18 +114,21 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
     cell = ctx.cell()
     policy = ctx.policy(spec.policy)
     if last is None:
-        obs = cell.reset(spec.seed, spec.fabric, spec.tier)
+        obs = cell.reset(spec.seed, spec.fabric, spec.tier, spec.appearance)
     else:
+        if spec.appearance != "clean":  # the trial's picture (and its background) first
+            cell.reset(spec.seed, spec.fabric, spec.tier, spec.appearance)
         if isinstance(cell, Snapshots) and state is not None:
             cell.restore(state)
         obs = cell.observe()  # a cell without snapshots: as the camera sees it now
-    see = seeing(ctx)
+    see = seeing(ctx, background=spec.perception == "auto")
     first = see(obs)  # the episode's first perception too (see_first)
     if trial is None:
         with ctx.db.session(write=True) as s:
             trial = Trial(job_id=job_id, index=spec.index, policy=policy.name,
                           policy_version=policy.version, fabric=spec.fabric, tier=spec.tier,
-                          seed=spec.seed, initial_coverage=first.coverage, status="running")
+                          seed=spec.seed, initial_coverage=first.coverage, status="running",
+                          appearance=obs.info.get("appearance"))
             s.add(trial)
 
     trial_id = trial.id  # the number the dashboard, the API and replays give the trial
@@ -177,8 +182,9 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
         ok = [st for st in steps if st.status == "ok"]
         row.operations = len(steps)
         row.final_coverage = ok[-1].coverage_after if ok else row.initial_coverage
-        row.success = bool(row.final_coverage is not None
+        row.success = bool(row.final_coverage is not None and episode.status != "refused"
                            and row.final_coverage >= SUCCESS_COVERAGE)
         row.status = episode.status
+        row.refusal = episode.refusal
         row.finished_at = utcnow()
         return row

@@ -40,11 +40,13 @@ def run_generate(ctx: JobContext, job: Job, p: GenerateParams, *, label: bool = 
     for i in range(job.progress_done, p.count):
         ctx.between()
         seed = p.seed_start + i
-        obs = cell.reset(seed, p.fabric, p.tier)
+        obs = cell.reset(seed, p.fabric, p.tier, p.appearance)
         choice = oracle.oracle.choose(obs) if oracle is not None else None  # type: ignore[attr-defined]
         name = f"sim-{p.fabric}-{p.tier}-{seed}"
         # Analysed and encoded once, its PNG stored once, all before the write lock.
-        prepared = prepare_render(obs.image, ctx.settings, name=name)
+        prepared = prepare_render(obs.image, ctx.settings, name=name,
+                                  full_area_px=obs.full_area_px, background=obs.background,
+                                  appearance=obs.info.get("appearance"))
         with files_first(ctx.store, prepared), ctx.db.session(write=True) as s:
             image, created = ingest(s, ctx.store, prepared, ctx.settings,
                                     source="sim", name=name,
@@ -96,7 +98,7 @@ def _summary(trials: list[Trial]) -> dict:
 def _episode_spec(p: EpisodeParams, i: int, **kw: Any) -> TrialSpec:
     """Trial ``i`` of a flatten or collect job."""
     return TrialSpec(index=i, policy=p.policy, fabric=p.fabric, tier=p.tier,
-                     seed=p.seed_start + i, max_ops=p.max_ops, **kw)
+                     seed=p.seed_start + i, max_ops=p.max_ops, appearance=p.appearance, **kw)
 
 
 def _flatten_specs(p: FlattenParams) -> list[TrialSpec]:
@@ -123,7 +125,8 @@ def evaluation_seeds(session: Session, p: EvaluateParams) -> list[int]:
 
 def _evaluate_specs(p: EvaluateParams, seeds: list[int]) -> list[TrialSpec]:
     return [TrialSpec(index=(pi * len(p.fabrics) + fi) * len(seeds) + si, policy=policy,
-                      fabric=fabric, tier=p.tier, seed=seed, max_ops=p.max_ops)
+                      fabric=fabric, tier=p.tier, seed=seed, max_ops=p.max_ops,
+                      appearance=p.appearance, perception=p.perception)
             for pi, policy in enumerate(p.policies)
             for fi, fabric in enumerate(p.fabrics)
             for si, seed in enumerate(seeds)]

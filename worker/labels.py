@@ -53,7 +53,9 @@ def run_execute_label(ctx: JobContext, job: Job, p: ExecuteLabelParams) -> dict:
         image = ann.image
         if image.sim_seed is None or image.sim_fabric is None or image.sim_tier is None:
             raise InvalidInput(f"image {image.id} has no simulated start to execute from")
-        start = (image.sim_seed, image.sim_fabric, image.sim_tier)
+        # the picture the demonstrator labelled: its appearance set, drawn with its seed
+        start = (image.sim_seed, image.sim_fabric, image.sim_tier,
+                 (image.appearance or {}).get("set", "clean"))
         left, right = (s.get(Candidate, ann.left_candidate_id),
                        s.get(Candidate, ann.right_candidate_id))
         assert left is not None and right is not None

@@ -21,6 +21,7 @@ from pydantic import (
     model_validator,
 )
 
+from flatcell.appearances import AppearanceSet, check_trainable
 from flatcell.errors import InvalidInput
 from flatcell.fields import INT32_MAX, Text
 from flatcell.seedlists import SEED_LIMIT
@@ -149,9 +150,17 @@ class GenerateParams(JobParams):
     fabric: FabricCode = "I"
     tier: Tier = "buckles"
     seed_start: SeedStart = 0
+    appearance: AppearanceSet = Field("clean", description=(
+        "how the renders look (docs/perception.md): clean (white on black) or varied; the "
+        "held-out sets are refused, these images are training data"))
 
     def units(self) -> int:
         return self.count
+
+    @field_validator("appearance")
+    @classmethod
+    def _trainable(cls, v: str) -> str:
+        return check_trainable(v)
 
     @model_validator(mode="after")
     def _seeds(self) -> GenerateParams:
@@ -174,6 +183,9 @@ class EpisodeParams(JobParams):
     max_ops: int = Field(10, ge=1, le=100)
     seed_start: SeedStart = 0
     fault: Fault | None = None
+    appearance: AppearanceSet = Field("clean", description=(
+        "how the simulated camera's picture looks, drawn per trial from its seed "
+        "(docs/perception.md)"))
 
     @model_validator(mode="after")
     def _seeds(self) -> EpisodeParams:
@@ -222,6 +234,11 @@ class CollectParams(EpisodeParams):
                              f"({self.branches})")
         return self
 
+    @field_validator("appearance")
+    @classmethod
+    def _trainable(cls, v: str) -> str:
+        return check_trainable(v)
+
     @property
     def exploration_trials(self) -> int:
         """The first trials, which add N(0, sigma_px²) px to each coordinate."""
@@ -241,6 +258,12 @@ class EvaluateParams(JobParams):
     seed_list: Annotated[Text, Field(min_length=1, max_length=64)] = "table2"
     seeds: int | None = Field(None, ge=1, le=10_000, description="use only the first N seeds")
     max_ops: int = Field(10, ge=1, le=100)
+    appearance: AppearanceSet = Field("clean", description=(
+        "how the simulated camera's picture looks, drawn per trial from its seed; the held-out "
+        "sets measure robustness (docs/perception.md)"))
+    perception: Literal["auto", "white-on-black"] = Field("auto", description=(
+        "auto: against the cell's background model when it has one; white-on-black: the "
+        "paper's pipeline always (the old pipeline, for comparison)"))
 
     @field_validator("policies")
     @classmethod

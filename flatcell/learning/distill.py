@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from flatcell.learning.crop import Crop
-from flatcell.learning.data import crop_for, preprocess
+from flatcell.learning.data import preprocess
 from flatcell.perception import Perception
 
 PAIRS = 10  # pairs per state whose Q the student learns (the decision's candidates)
@@ -137,7 +137,9 @@ def _losses(pn: torch.nn.Module, an: torch.nn.Module, critic: torch.nn.Module | 
         sel = b["has_pair"].reshape(-1)
         rows = rows[sel]
         acts = b["pairs"].reshape(-1, 4)[sel]
-        q = critic.pessimistic(b["seg"][rows], grasp[rows].detach(), b["mask"][rows], acts)
+        # Each member's trunk once per state, its head once per pair (as rank_actions does).
+        q = torch.stack([c.score(c.features(b["seg"], grasp.detach(), b["mask"])[rows], acts)
+                         for c in critic.critics]).min(0).values
         out["q"] = torch.mean((q - b["q"].reshape(-1)[sel]) ** 2) * cfg.q_weight
     out["total"] = sum(out.values())  # type: ignore[assignment]
     return out
@@ -187,7 +189,7 @@ def distill(pn: torch.nn.Module, an: torch.nn.Module, critic: torch.nn.Module | 
             losses["total"].backward()
             opt.step()
             for k, x in losses.items():
-                sums[k] = sums.get(k, 0.0) + float(x) * len(idx)
+                sums[k] = sums.get(k, 0.0) + float(x.detach()) * len(idx)
         row = {f"train_{k}": s / len(train) for k, s in sums.items()} | evaluate()
         for k, x in row.items():
             curves.setdefault(k, []).append(round(x, 6))
@@ -200,5 +202,3 @@ def distill(pn: torch.nn.Module, an: torch.nn.Module, critic: torch.nn.Module | 
             "final": {k: c[-1] for k, c in curves.items()}}
 
 
-def crop_of(clean: Perception, image_size: int, crop_side: int | None) -> Crop:
-    return crop_for(clean.segmentation.mask, image_size, crop_side)

@@ -92,7 +92,8 @@ class LearnedPolicy(Policy):
         """PN's map and, unless ``action`` is False (the PN-map decision needs none), AN's a."""
         seg = seen.segmentation
         crop = crop_for(seg.mask, self.cfg.image_size, self.cfg.crop_side)
-        grey, mask, cands = preprocess(seg.seg, seg.mask, seen.candidates.all, crop)
+        grey, mask, cands = preprocess(seg.seg, seg.mask, seen.candidates.all, crop,
+                                       norm=self.cfg.input_norm)
         t = lambda a: torch.from_numpy(a)[None, None].to(  # noqa: E731
             self.device, memory_format=torch.channels_last)
         x, c, m = t(grey), t(cands), t(mask)

@@ -35,18 +35,19 @@ def test_every_kind_has_a_minimal_example() -> None:
 
 def test_defaults_are_filled_in() -> None:
     assert validate_params("generate", {"count": 2}) == {
-        "count": 2, "fabric": "I", "tier": "buckles", "seed_start": 0}
+        "count": 2, "fabric": "I", "tier": "buckles", "seed_start": 0, "appearance": "clean"}
     assert validate_params("label-oracle", {"count": 5, "fabric": "III", "tier": "corner"}) == {
-        "count": 5, "fabric": "III", "tier": "corner", "seed_start": 0}
+        "count": 5, "fabric": "III", "tier": "corner", "seed_start": 0, "appearance": "clean"}
     assert validate_params("flatten", {"policy": "random", "trials": 3}) == {
         "policy": "random", "trials": 3, "fabric": "I", "tier": "buckles", "max_ops": 10,
-        "seed_start": 0, "fault": None}
+        "seed_start": 0, "fault": None, "appearance": "clean"}
     collect = validate_params("collect", {"policy": "wrinkle", "trials": 3})
     assert (collect["sigma_px"], collect["explore_fraction"], collect["max_ops"]) == (6.0, 0.5, 10)
     assert (collect["branches"], collect["branch_sigma_px"], collect["branch_top"]) == (0, 12.0, 0)
     assert validate_params("evaluate", {"policies": ["random", "wrinkle"]}) == {
         "policies": ["random", "wrinkle"], "fabrics": ["I"], "tier": "buckles",
-        "seed_list": "table2", "seeds": None, "max_ops": 10}
+        "seed_list": "table2", "seeds": None, "max_ops": 10, "appearance": "clean",
+        "perception": "auto"}
     train = validate_params("train", {})
     assert {k: train[k] for k in ("name", "sources", "image_size", "crop_side", "pn_epochs",
                                   "an_epochs", "proj_from_epoch", "use_projection", "fusion",

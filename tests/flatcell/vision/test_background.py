@@ -1,0 +1,93 @@
+"""Segmentation against the empty table, on pictures whose answer is known by construction:
+fabric darker than the table, coloured, patterned, on a textured table, and a shadow."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from flatcell.vision.background import BackgroundModel, segment_on
+from flatcell.vision.segment import NoFabricError, segment
+
+
+def table(seed: int, *, colour: tuple[int, int, int] = (200, 170, 120),
+          grain: float = 12.0, noise: float = 2.0) -> np.ndarray:
+    """A light wooden-ish table: a colour, a smooth grain, and per-frame sensor noise."""
+    rng = np.random.default_rng(seed)
+    base = np.zeros((256, 256, 3), np.float32) + np.array(colour, np.float32)
+    ripple = cv2.GaussianBlur(np.random.default_rng(0).random((256, 256)).astype(np.float32),
+                              (0, 0), 3.0)
+    base += (ripple - ripple.mean())[..., None] * grain * 20
+    base += rng.normal(0, noise, base.shape).astype(np.float32)
+    return np.clip(base, 0, 255).astype(np.uint8)
+
+
+def model() -> BackgroundModel:
+    return BackgroundModel.fit([table(k) for k in range(4)])
+
+
+def with_cloth(colour: tuple[int, int, int], *, pattern: bool = False) -> np.ndarray:
+    img = table(99)
+    cloth = np.zeros((256, 256), np.uint8)
+    cloth[70:190, 60:200] = 1  # 120 × 140 = 16,800 px
+    img[cloth == 1] = colour
+    if pattern:  # stripes in the table's own colour: holes the fill must close
+        img[70:190, 60:200][:, ::8] = (200, 170, 120)
+    return img
+
+
+def iou(mask: np.ndarray) -> float:
+    truth = np.zeros((256, 256), np.uint8)
+    truth[70:190, 60:200] = 1
+    return float((mask & truth).sum()) / float((mask | truth).sum())
+
+
+def test_a_dark_garment_on_a_light_table_is_the_fabric_not_the_table() -> None:
+    img = with_cloth((30, 30, 40))
+    try:  # the paper's pipeline takes the bright part, the table, or finds nothing
+        old = iou(segment(img).mask)
+    except NoFabricError:
+        old = 0.0
+    assert old < 0.2
+    assert iou(segment_on(img, model()).mask) > 0.97
+
+
+@pytest.mark.parametrize("colour", [(240, 150, 170), (40, 120, 60), (250, 250, 250)])
+def test_any_colour_differing_from_the_table_segments(colour: tuple[int, int, int]) -> None:
+    assert iou(segment_on(with_cloth(colour), model()).mask) > 0.97
+
+
+def test_a_pattern_in_the_tables_colour_leaves_no_hole() -> None:
+    seg = segment_on(with_cloth((30, 30, 40), pattern=True), model())
+    assert iou(seg.mask) > 0.97
+    assert seg.area_px == pytest.approx(16_800, rel=0.02)
+
+
+def test_a_shadow_on_the_textured_table_is_not_fabric() -> None:
+    img = with_cloth((30, 30, 40))
+    shade = img.astype(np.float32)
+    shade[200:250, 20:120] *= 0.6  # an arm's shadow on the table, beside the cloth
+    seg = segment_on(np.clip(shade, 0, 255).astype(np.uint8), model())
+    assert seg.mask[200:250, 20:120].mean() < 0.05
+    assert iou(seg.mask) > 0.95
+
+
+def test_the_empty_table_holds_no_fabric() -> None:
+    with pytest.raises(NoFabricError, match="nothing differs from the empty table"):
+        segment_on(table(123), model())
+
+
+def test_a_model_of_another_camera_size_is_refused_in_words() -> None:
+    with pytest.raises(ValueError, match="capture it again for this camera"):
+        segment_on(cv2.resize(with_cloth((30, 30, 40)), (128, 128)), model())
+
+
+def test_the_model_round_trips_through_its_file(tmp_path: Path) -> None:
+    m = model()
+    m.save(tmp_path / "bg.npz")
+    again = BackgroundModel.load(tmp_path / "bg.npz")
+    img = with_cloth((30, 30, 40))
+    assert (segment_on(img, again).mask == segment_on(img, m).mask).all()
