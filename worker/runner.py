@@ -35,6 +35,7 @@ from worker.context import Cancelled, JobContext, LeaseLost
 from worker.kinds import RUNNERS, finalize_sharded
 from worker.replays import ReplayWatcher
 
+VIEWER_NAMES = {"execute-label": "executing a demonstrator's label"}
 log = logging.getLogger("flatcell.worker")
 POLL_S = 0.25
 
@@ -271,7 +272,10 @@ class Worker:
             with self.db.session() as s:
                 job = get_job(s, job_id)
             ctx.job_kind = job.kind
-            ctx.view("show_status", job_id=job_id, kind=job.kind)
+            # A viewer names what supervisors know: an internal kind (a demonstrator's label
+            # executed) by what it does, as the dashboard does, not by its queue name.
+            ctx.view("show_status", job_id=job_id,
+                     kind=VIEWER_NAMES.get(job.kind, job.kind))
             # The params as their kind's model, parsed once here: the runner reads no dict.
             result = RUNNERS[job.kind](ctx, job, parse_stored(job.kind, job.params))
         except Cancelled:
