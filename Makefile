@@ -54,8 +54,12 @@ postgres:
 test-fe: $(FE_STAMP)
 	cd frontend && npm test --silent
 
+# pytest-xdist: PYTEST_WORKERS processes (4 on 2 cores: most of the slow tests wait on servers,
+# workers and browsers), one test file to a process at a time (a file's module fixtures are
+# shared by its tests). PYTEST_WORKERS=0 runs them in this process.
+PYTEST_WORKERS ?= 4
 test-py: setup browser postgres
-	$(BIN)/pytest
+	$(BIN)/pytest -n $(PYTEST_WORKERS) --dist loadfile
 
 # The frontend's API types (frontend/src/api-types.ts) are generated from the API's OpenAPI
 # document (frontend/openapi.json, backend/openapi.py) by openapi-typescript

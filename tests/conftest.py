@@ -1,4 +1,5 @@
-"""Fixtures: a fresh migrated SQLite database per test, the real server, keys for each role."""
+"""Fixtures: a fresh migrated SQLite database per test (with the shipped policies registered for
+a test marked `shipped`), the real server, keys for each role."""
 
 from __future__ import annotations
 
@@ -27,11 +28,33 @@ def migrated_template(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-@pytest.fixture
-def settings(tmp_path: Path, migrated_template: Path) -> Settings:
-    data = tmp_path / "data"
+@pytest.fixture(scope="session")
+def shipped_template(tmp_path_factory: pytest.TempPathFactory, migrated_template: Path) -> Path:
+    """A data directory as `flatcell bootstrap` leaves it for the shipped policies: migrated,
+    each shipped policy registered (rows, curves, its checkpoint copied in). Registering takes
+    seconds, so it is done once; a test marked `shipped` starts from a copy."""
+    from flatcell.policies.shipped import SHIPPED, register_shipped
+
+    data = tmp_path_factory.mktemp("shipped") / "data"
     data.mkdir()
     shutil.copy(migrated_template, data / "flatcell.db")
+    database = Database(Settings(data_dir=data, _env_file=None))  # type: ignore[call-arg]
+    try:
+        with database.session(write=True) as s:
+            assert register_shipped(s, data) == [x.policy_name for x in SHIPPED]
+    finally:
+        database.dispose()
+    return data
+
+
+@pytest.fixture
+def settings(request: pytest.FixtureRequest, tmp_path: Path, migrated_template: Path) -> Settings:
+    data = tmp_path / "data"
+    if request.node.get_closest_marker("shipped"):
+        shutil.copytree(request.getfixturevalue("shipped_template"), data)
+    else:
+        data.mkdir()
+        shutil.copy(migrated_template, data / "flatcell.db")
     return Settings(data_dir=data, _env_file=None)  # type: ignore[call-arg]
 
 

@@ -1,7 +1,10 @@
 """The dual-arm wrinkle-detection baseline of the paper's Table 2 (its ref. [9]), our version.
 
 1. Wrinkles are ridges and valleys of the shading: the Hessian of the smoothed grey image
-   inside the eroded mask, ridge strength = the largest absolute eigenvalue.
+   inside the mask eroded by the filter's reach (3σ of the blur and the 3×3 derivative's
+   pixel), ridge strength = the largest absolute eigenvalue. The cloth's outline against the
+   table is itself a strong step: eroding less would take the ring just inside it for a
+   wrinkle (version 1 eroded by 3 px, and on an evenly lit cloth found that ring).
 2. Strong pixels (above the 90th percentile inside the cloth, and above an absolute floor)
    form connected components; the largest by summed strength is *the* wrinkle.
 3. Its direction is the principal axis of its pixels; the two points go across it,
@@ -27,13 +30,15 @@ def ridge_strength(gray: np.ndarray, mask: np.ndarray, sigma: float = 2.0) -> np
     gxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
     root = np.sqrt(((gxx - gyy) * 0.5) ** 2 + gxy**2)
     lam = np.maximum(np.abs(0.5 * (gxx + gyy) + root), np.abs(0.5 * (gxx + gyy) - root))
-    inner = cv2.erode(mask.astype(np.uint8), np.ones((7, 7), np.uint8))
+    reach = int(np.ceil(3 * sigma)) + 1  # how far inside the outline its step still shows
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
+    inner = cv2.erode(mask.astype(np.uint8), disc)
     return lam * inner
 
 
 class WrinkleBaseline(Policy):
     name = "wrinkle"
-    version = "1"
+    version = "2"  # 2: the outline's ring is no longer taken for a wrinkle
 
     def __init__(self, *, spread: float = 0.3, min_strength: float = 4.0) -> None:
         self.spread = spread

@@ -12,7 +12,7 @@ from sqlalchemy import select
 from flatcell.config import Settings
 from flatcell.db.models import Annotation, Image, Job, LabelExecution
 from flatcell.db.session import Database
-from flatcell.policies.shipped import register_shipped
+from flatcell.policies.registry import learned_policy
 from tests.backend.test_annotation_api import nxt, seed
 from tests.conftest import Keys
 from tests.helpers import client, running_server
@@ -20,10 +20,13 @@ from tests.helpers import client, running_server
 SUGGESTER = "learned/il@1"
 
 
+pytestmark = pytest.mark.shipped  # the suggester is a shipped policy
+
+
 @pytest.fixture
 def suggesting(settings: Settings, keys: Keys, db: Database) -> Iterator[str]:
-    with db.session(write=True) as s:
-        assert SUGGESTER in register_shipped(s, settings.data_dir)
+    with db.session() as s:
+        assert learned_policy(s, SUGGESTER) is not None
     with running_server(settings.model_copy(update={"suggester": SUGGESTER})) as base:
         yield base
 

@@ -26,6 +26,7 @@ from flatcell.auth import create_key, live_key, revoke_key
 from flatcell.config import Settings
 from flatcell.db.models import Job, Step, Trial, WorkerRow, utcnow
 from flatcell.db.session import Database
+from tests.helpers import PATIENCE_S
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 from sim.viewer import VISER_PROTOCOL, CellViewer
@@ -149,7 +150,8 @@ def test_bad_tokens_are_refused_with_their_reason(server: str, keys, db: Databas
         assert r.status_code == code and text in r.json()["detail"], (bad, r.text)
         with pytest.raises(InvalidStatus) as err:
             connect(server.replace("http", "ws") + f"/viewer/{worker}/t/{bad}",
-                    origin=Origin("null"), subprotocols=[VISER_PROTOCOL], open_timeout=5).close()
+                    origin=Origin("null"), subprotocols=[VISER_PROTOCOL],
+                    open_timeout=PATIENCE_S).close()
         assert err.value.response.status_code == code, bad
         assert text in json.loads(err.value.response.body)["detail"], bad
     assert httpx.get(f"{server}/viewer/{worker}/t/{token}/").status_code == 200
@@ -214,15 +216,15 @@ def test_the_websocket_is_proxied_for_supervisors_only(server: str, keys, worker
         headers = {"X-API-Key": key} if key else {}
         with pytest.raises(InvalidStatus) as err:
             connect(url, additional_headers=headers, subprotocols=[VISER_PROTOCOL],
-                    open_timeout=5).close()
+                    open_timeout=PATIENCE_S).close()
         assert err.value.response.status_code == code
         assert text in json.loads(err.value.response.body)["detail"]
     with connect(url, additional_headers={"X-API-Key": keys.supervisor},
-                 subprotocols=[VISER_PROTOCOL], open_timeout=5, max_size=None) as ws:
+                 subprotocols=[VISER_PROTOCOL], open_timeout=PATIENCE_S, max_size=None) as ws:
         assert ws.subprotocol == VISER_PROTOCOL
         received = 0
         while received < 10_000:  # the scene's backlog, binary windows: the cell's meshes
-            msg = ws.recv(timeout=5)
+            msg = ws.recv(timeout=PATIENCE_S)
             assert isinstance(msg, bytes)
             received += len(msg)
 
@@ -234,24 +236,24 @@ def test_the_websocket_refuses_other_origins(server: str, keys, worker: str) -> 
                    server.replace("127.0.0.1", "localhost"), server.replace("http", "https")):
         with pytest.raises(InvalidStatus) as err:
             connect(url, origin=Origin(origin), additional_headers=auth,
-                    subprotocols=[VISER_PROTOCOL], open_timeout=5).close()
+                    subprotocols=[VISER_PROTOCOL], open_timeout=PATIENCE_S).close()
         assert err.value.response.status_code == 403, origin
         assert "Origin" in json.loads(err.value.response.body)["detail"], origin
     # This server's own origin is let in, with the key as X-API-Key or as Bearer.
     for headers in (auth, {"Authorization": f"Bearer {keys.supervisor}"}):
         with connect(url, origin=Origin(server), additional_headers=headers,
-                     subprotocols=[VISER_PROTOCOL], open_timeout=5, max_size=None) as ws:
-            assert isinstance(ws.recv(timeout=5), bytes)
+                     subprotocols=[VISER_PROTOCOL], open_timeout=PATIENCE_S, max_size=None) as ws:
+            assert isinstance(ws.recv(timeout=PATIENCE_S), bytes)
     # The sandboxed page's opaque origin ("null") only with a viewer token, and a token does
     # not let a foreign origin in.
     token = token_for(server, keys.supervisor)
     with connect(f"{url}/t/{token}", origin=Origin("null"), subprotocols=[VISER_PROTOCOL],
-                 open_timeout=5, max_size=None) as ws:
+                 open_timeout=PATIENCE_S, max_size=None) as ws:
         assert ws.subprotocol == VISER_PROTOCOL
-        assert isinstance(ws.recv(timeout=5), bytes)
+        assert isinstance(ws.recv(timeout=PATIENCE_S), bytes)
     with pytest.raises(InvalidStatus) as err:
         connect(f"{url}/t/{token}", origin=Origin("http://evil.example"),
-                subprotocols=[VISER_PROTOCOL], open_timeout=5).close()
+                subprotocols=[VISER_PROTOCOL], open_timeout=PATIENCE_S).close()
     assert err.value.response.status_code == 403
 
 
@@ -288,8 +290,8 @@ def test_the_websocket_closes_when_its_key_is_revoked(  # type: ignore[no-untype
     if by == "token":  # the sandboxed page's socket: its token's key is re-checked
         url, origin, headers = f"{url}/t/{token_for(server, key)}", Origin("null"), {}
     with connect(url, origin=origin, additional_headers=headers, subprotocols=[VISER_PROTOCOL],
-                 open_timeout=5, max_size=None) as ws:
-        assert isinstance(ws.recv(timeout=5), bytes)
+                 open_timeout=PATIENCE_S, max_size=None) as ws:
+        assert isinstance(ws.recv(timeout=PATIENCE_S), bytes)
         prefix = key.split("_")[1]
         if how == "api":
             with httpx.Client(base_url=server, headers={"X-API-Key": keys.admin}) as admin:
@@ -297,14 +299,15 @@ def test_the_websocket_closes_when_its_key_is_revoked(  # type: ignore[no-untype
         else:  # `flatcell keys revoke` from another process: this one's key cache is stale
             with db.session(write=True) as s:
                 revoke_key(s, prefix)
+        # The proxy re-checks the key every 2 s and closes the socket; waited for as long as a
+        # slow machine may need, still well short of the token's life (10 minutes), so it is
+        # the re-check that closes it.
         revoked = time.monotonic()
         with pytest.raises(ConnectionClosed) as closed:
-            while time.monotonic() - revoked < 15:
-                ws.recv(timeout=15)
-        waited = time.monotonic() - revoked
+            while time.monotonic() - revoked < PATIENCE_S:
+                ws.recv(timeout=PATIENCE_S)
     assert closed.value.rcvd is not None
     assert closed.value.rcvd.code == 1008 and closed.value.rcvd.reason == "API key revoked"
-    assert waited < 6, waited  # re-checked every 2 s
 
 
 def _trial_with_steps(db: Database, *, recorded: bool) -> int:

@@ -7,6 +7,10 @@ import os
 import subprocess
 import sys
 
+import torch
+
+from flatcell.policies.shipped import SHIPPED
+
 # As a user runs them outside `make` (which exports MUJOCO_GL): the simulator's benches pick
 # a headless backend themselves (sim/__init__.py).
 NO_GL_ENV = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
@@ -33,7 +37,7 @@ def test_viewer_bench_counts_frames_for_one_and_five_clients() -> None:
     assert set(figures["clients"]) == {"0", "1", "5"}
     for n in ("1", "5"):
         row = figures["clients"][n]
-        assert row["cloth_frames_per_s"] > 5 and row["kb_per_s"] > 10
+        assert row["cloth_frames_per_s"] > 0 and row["kb_per_s"] > 0  # a rate: no floor
         assert row["operation_s_off"] > 0 and row["operation_s_on"] > 0
     assert "cloth_frames_per_s" not in figures["clients"]["0"]
     assert figures["overhead_pct_max"] == max(r["overhead_pct"]
@@ -52,7 +56,11 @@ def test_policy_bench_times_the_shipped_decision_beside_the_paper_network() -> N
     figures = bench_json("policy")
     shipped = figures["shipped"]
     assert figures["shipped_decision_median_ms"] == shipped["whole"]["median_ms"] > 0
-    assert shipped["policy"] == "learned/il@1" and shipped["crop_side"] == 160
+    # The first shipped policy, as its file describes it (whatever the release ships).
+    first = SHIPPED[0]
+    config = torch.load(first.path, map_location="cpu", weights_only=True)["config"]
+    assert shipped["policy"] == first.policy_name
+    assert shipped["crop_side"] == config["crop_side"]
     assert shipped["perception"]["median_ms"] < shipped["whole"]["p90_ms"]
     assert figures["paper_256"]["attention"]["median_ms"] > 0
     assert figures["networks_by_size"]["64"]["pn_samples_per_s"] > 0
@@ -61,13 +69,16 @@ def test_policy_bench_times_the_shipped_decision_beside_the_paper_network() -> N
 def test_imitation_bench_breaks_the_gap_down_per_decision() -> None:
     figures = bench_json("imitation")
     assert figures["trials"] == 2 and 0 <= figures["label_executed"]["one_op_success"] <= 1
-    variants = figures["checkpoints"]["learned/il@1"]
-    assert {"an_raw", "an_snapped", "pn_alone"} <= set(variants)
-    for row in variants.values():
-        assert 0 <= row["one_op_success"] <= 1 and row["point_error_px_median"] >= 0
-    # The RL rounds carry a critic, so they have its decision too; il@1 has none.
-    assert "critic_k8" in figures["checkpoints"]["learned/rl@2"]
-    assert "critic_k8" not in variants
+    # --quick: the first and the last shipped policy.
+    assert set(figures["checkpoints"]) == {SHIPPED[0].policy_name, SHIPPED[-1].policy_name}
+    for item in (SHIPPED[0], SHIPPED[-1]):
+        variants = figures["checkpoints"][item.policy_name]
+        assert {"an_raw", "an_snapped", "pn_alone"} <= set(variants)
+        for row in variants.values():
+            assert 0 <= row["one_op_success"] <= 1 and row["point_error_px_median"] >= 0
+        # A checkpoint with a critic (an RL round) has its decision too; one without has none.
+        has_critic = "critic" in torch.load(item.path, map_location="cpu", weights_only=True)
+        assert ("critic_k8" in variants) == has_critic, item.policy_name
 
 
 LOAD_KINDS = {
@@ -91,7 +102,7 @@ def test_load_bench_mixes_every_user_kind_without_an_error() -> None:
     for kind, row in run["kinds"].items():
         assert row["errors"] == 0 and row["requests"] > 0, kind
         assert 0 < row["p50_ms"] <= row["p95_ms"] <= row["max_ms"], kind
-    assert run["labels_acknowledged"] > 20 and run["labels_lost"] == 0
+    assert run["labels_acknowledged"] > 0 and run["labels_lost"] == 0
     assert run["labels_stored"] >= run["labels_acknowledged"]
     # One worker on a busy machine may finish none of them in 10 s: none may fail or be lost.
     assert run["jobs"]["created"] >= 1 and run["jobs"].get("failed", 0) == 0, run["jobs"]

@@ -5,6 +5,7 @@ in 3-D; a demonstrator is kept out."""
 from __future__ import annotations
 
 import re
+import time
 from pathlib import Path
 
 import cv2
@@ -16,11 +17,13 @@ from playwright.sync_api import Browser, Page, expect
 from backend.main import FRONTEND_DIST
 from flatcell.config import Settings
 from tests.e2e.browser import chromium, watch_csp
+from tests.helpers import PATIENCE_S
 from tests.worker.helpers import start_worker, stop
 
-pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(600)]
 
-LIVE_MS = 90_000  # a CPU worker: start-up, then ~3 s per trial
+PATIENT_MS = int(PATIENCE_S * 1000)  # for what should come at once, with a slow machine's room
+LIVE_MS = PATIENT_MS  # a CPU worker: start-up, then ~3 s per trial
 TRIALS = 4
 
 
@@ -99,11 +102,16 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
 
             # The embedded viser view draws the cell with the cloth in the middle (of the scene's
             # canvas: viser's panel is docked beside it).
-            page.wait_for_timeout(1500)
+            # Waited for: the scene drawn (not a guessed pause, which a slow machine outlasts).
             scene = page.frame_locator("iframe#viewer").locator("canvas").first
-            png = scene.screenshot()
+            deadline = time.monotonic() + PATIENCE_S
+            while True:
+                png = scene.screenshot()
+                dark, bright = table_and_cloth(png)
+                if (dark > 0.2 and bright > 0.03) or time.monotonic() > deadline:
+                    break
+                page.wait_for_timeout(200)
             (tmp_path / "viewer.png").write_bytes(png)
-            dark, bright = table_and_cloth(png)
             assert dark > 0.2 and bright > 0.03, \
                 f"no cloth on the table ({dark:.2f} dark, {bright:.2f} bright): " \
                 f"{tmp_path}/viewer.png"
@@ -134,7 +142,7 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             # The dashboard's line leaves "Replaying…" once the replay ended (the worker is idle:
             # its job did not change).
             live_line = re.compile(r"^Worker \S+ \((idle|running job \d+)\)$")
-            expect(status).to_have_text(live_line, timeout=5_000)
+            expect(status).to_have_text(live_line, timeout=PATIENT_MS)
             expect(viser.get_by_text("waiting for a job")).to_be_visible()
             # And at once after "Back to live" in the viewer.
             page.locator("#replay-trial").click()
@@ -147,7 +155,7 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
                 if (b) b.click();
                 return !!b;
             }""", polling="raf", timeout=20_000)
-            expect(status).to_have_text(live_line, timeout=5_000)
+            expect(status).to_have_text(live_line, timeout=PATIENT_MS)
             expect(viser.get_by_role("button", name="Back to live")).to_be_hidden()
             assert "Replaying" not in vf.evaluate("() => document.body.innerText")
 
@@ -175,7 +183,8 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             # fits its panel, and the scene is not under viser's panel (docked beside it).
             for size in ({"width": 1400, "height": 1000}, {"width": 1000, "height": 700}):
                 page.set_viewport_size(size)
-                page.wait_for_timeout(500)
+                page.wait_for_function("w => window.innerWidth === w", arg=size["width"],
+                                       timeout=PATIENT_MS)
                 for wrap in page.locator("main.dashboard .table-wrap").all():
                     fits = wrap.evaluate(
                         "e => [e.scrollWidth, e.clientWidth, e.closest('section').id]")

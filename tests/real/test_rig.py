@@ -24,7 +24,6 @@ from flatcell.db.models import Job, JobStatus, Step, Trial
 from flatcell.db.session import Database
 from flatcell.jobs.service import create_job
 from flatcell.perception import perceive
-from flatcell.policies.shipped import register_shipped
 from real.cell import RealCell, real_cell
 from real.rig import Rig, rig_process as start_rig, rig_settings
 from tests.helpers import PATIENCE_S
@@ -47,12 +46,12 @@ def rig_process(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[bytes], dict]
         yield proc, info
 
 
+@pytest.mark.shipped  # learned/rl@2
 def test_a_worker_runs_a_flatten_job_over_the_wire(
         rig_process: tuple[subprocess.Popen[bytes], dict], settings: Settings,
         db: Database) -> None:
     _, info = rig_process
     with db.session(write=True) as s:
-        register_shipped(s, settings.data_dir)
         job_id = create_job(s, "flatten", {"policy": "learned/rl@2", "trials": 2, "max_ops": 3,
                                            "seed_start": 5000}, created_by=None)[0].id
     worker = subprocess.run([sys.executable, "-m", "cli", "worker", "--once"], cwd=ROOT,

@@ -66,20 +66,44 @@ def test_arms_are_posed_from_the_simulators_joints(viewer: CellViewer, cell: Sim
     assert len(viewer.cloth.vertices) == cell.index.nvert
 
 
-def test_frames_are_copied_only_when_due(viewer: CellViewer, cell: SimCell) -> None:
+class SteppedClock:
+    """`time` for sim.viewer with a monotonic clock the test moves: capture pacing is checked
+    on simulated time, not on how fast this machine happens to loop."""
+
+    def __init__(self) -> None:
+        self.now = time.monotonic()
+
+    def monotonic(self) -> float:
+        return self.now
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(time, name)
+
+
+def test_frames_are_copied_only_when_due(viewer: CellViewer, cell: SimCell,
+                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    import sim.viewer
+
     cell.reset(5001, "I", "buckles")
-    viewer._latest = None
+    clock = SteppedClock()
+    monkeypatch.setattr(sim.viewer, "time", clock)
+    viewer._latest, viewer._next_capture = None, 0.0
+    viewer.on_frame(cell)  # the first call captures and starts the 30 Hz grid
     before = viewer.frames_captured
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 0.5:  # a tight loop, as the physics steps call it
+    for _ in range(500):  # a tight loop, as the physics steps call it: every 1 ms for 0.5 s
+        clock.now += 0.001
         viewer.on_frame(cell)
-    assert 14 <= viewer.frames_captured - before <= 17  # 30 Hz over 0.5 s, however often called
+    assert 15 <= viewer.frames_captured - before <= 16  # 30 Hz over 0.5 s, however often called
     before = viewer.frames_captured
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 0.5:  # called every 12 ms: still 30 Hz on average
+    for _ in range(250):  # called every 12 ms for 3 s: still 30 Hz on average
+        clock.now += 0.012
         viewer.on_frame(cell)
-        time.sleep(0.012)
-    assert 13 <= viewer.frames_captured - before <= 17
+    assert 89 <= viewer.frames_captured - before <= 91
+    before = viewer.frames_captured
+    clock.now += 0.001  # not due, but the phase changed: a frame for the phase change
+    monkeypatch.setattr(viewer, "_last_phase", "not " + str(cell.phase))
+    viewer.on_frame(cell)
+    assert viewer.frames_captured - before == 1
 
 
 def test_an_operation_is_recorded_and_replays(cell: SimCell, tmp_path: Path) -> None:

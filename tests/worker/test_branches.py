@@ -13,7 +13,6 @@ from flatcell.db.session import Database
 from flatcell.images import read_png
 from flatcell.learning.rl_data import anchored_share, build_tuples, with_anchors
 from flatcell.perception import PerceptionSettings, perceive
-from flatcell.policies.shipped import register_shipped
 from flatcell.storage import Store
 from tests.worker.test_learning_jobs import run_job
 
@@ -21,10 +20,9 @@ pytestmark = pytest.mark.timeout(600)
 IL = "learned/il@1"
 
 
+@pytest.mark.shipped
 def test_branches_are_stored_undone_and_become_tuples_of_their_state(
         settings: Settings, db: Database) -> None:
-    with db.session(write=True) as s:
-        register_shipped(s, settings.data_dir)
     common = {"policy": IL, "trials": 2, "max_ops": 2, "seed_start": 740,
               "explore_fraction": 0.0}
     plain = run_job(settings, db, "collect", common)

@@ -12,7 +12,7 @@ from flatcell.config import Settings
 from flatcell.db.models import CellStopAck, Job, JobStatus, Step, Trial, WorkerRow
 from flatcell.db.session import Database
 from tests.conftest import Keys
-from tests.helpers import client, running_server
+from tests.helpers import PATIENCE_S, client, running_server
 from tests.worker.helpers import start_worker, stop, wait_for
 
 pytestmark = pytest.mark.timeout(300)
@@ -43,7 +43,7 @@ def test_stop_halts_a_running_flatten_and_cancels_its_job(settings: Settings, db
                     job = s.get(Job, job_id)
                     return job if job is not None and job.status.finished else None
 
-            job = wait_for(job_ended, 60, "the job to end")
+            job = wait_for(job_ended, PATIENCE_S, "the job to end")
             assert job.status == JobStatus.cancelled  # type: ignore[attr-defined]
             with db.session() as s:
                 ack = s.scalar(select(CellStopAck).where(CellStopAck.stop_id == r.json()["id"]))

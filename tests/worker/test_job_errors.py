@@ -10,15 +10,14 @@ from flatcell.db.session import Database
 from flatcell.errors import unexpected_error, without_paths
 from flatcell.jobs.service import create_job
 from flatcell.policies.registry import learned_policy
-from flatcell.policies.shipped import register_shipped
 from worker.runner import Worker
 
 pytestmark = pytest.mark.timeout(240)
 
 
+@pytest.mark.shipped
 def test_a_truncated_checkpoint_fails_the_job_in_words(settings: Settings, db: Database) -> None:
     with db.session(write=True) as s:
-        register_shipped(s, settings.data_dir)
         row = learned_policy(s, "learned/il@1")
         assert row is not None
         path = settings.data_dir / row.checkpoint

@@ -12,7 +12,6 @@ from flatcell.config import Settings
 from flatcell.db.models import PolicyVersion, Step, TrainingMetric, Trial
 from flatcell.db.session import Database
 from flatcell.learning.rl_data import build_tuples
-from flatcell.policies.shipped import register_shipped
 from flatcell.storage import Store
 from tests.worker.test_learning_jobs import run_job
 
@@ -24,10 +23,9 @@ def post_rl(client: httpx.Client, **params: object) -> httpx.Response:
     return client.post("/api/jobs", json={"kind": "rl", "params": params})
 
 
+@pytest.mark.shipped  # il@1 with the shipped RL rounds
 def test_a_round_from_collect_jobs(settings: Settings, db: Database,
                                    as_role: dict[str, httpx.Client]) -> None:
-    with db.session(write=True) as s:
-        assert IL in register_shipped(s, settings.data_dir)  # with the shipped RL rounds
     common = {"policy": IL, "trials": 2, "max_ops": 1}
     explore = run_job(settings, db, "collect", {**common, "seed_start": 700,
                                                 "explore_fraction": 1.0})

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import threading
-import time
+import json
 
 import httpx
 
 from flatcell.db.models import Job, JobStatus
 from flatcell.db.session import Database
 from flatcell.jobs.service import create_job
-from tests.worker.test_evaluate_e2e import read_events
+from tests.helpers import PATIENCE_S
 
 
 def test_progress_events_of_a_train_job_carry_the_latest_losses(
@@ -24,14 +23,27 @@ def test_progress_events_of_a_train_job_carry_the_latest_losses(
         job_id = job.id
 
     def finish() -> None:
-        time.sleep(1.0)
         with db.session(write=True) as s:
             row = s.get(Job, job_id)
             assert row is not None
             row.status, row.progress_done, row.result = JobStatus.succeeded, 4, {"policy": "x"}
 
-    threading.Thread(target=finish).start()
-    events = read_events(as_role["supervisor"], f"/api/jobs/{job_id}/events")
+    # The job finishes once the stream has shown it running (not after a guessed pause, which a
+    # slow machine can outlast before the first event is sent).
+    events: list[tuple[str, dict]] = []
+    name = None
+    with as_role["supervisor"].stream("GET", f"/api/jobs/{job_id}/events",
+                                      timeout=PATIENCE_S) as r:
+        assert r.status_code == 200
+        for line in r.iter_lines():
+            if line.startswith("event:"):
+                name = line.split(":", 1)[1].strip()
+            elif line.startswith("data:") and name:
+                events.append((name, json.loads(line.split(":", 1)[1])))
+                if name == "progress" and len(events) == 1:  # the first: still running
+                    finish()
+                if name == "end":
+                    break
     progress = [d for name, d in events if name == "progress"]
     assert progress[0]["latest"] == latest
     assert "latest" not in progress[-1]  # finished: the result replaced it

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import time
 from pathlib import Path
 
 import pytest
@@ -14,6 +13,7 @@ from flatcell.config import Settings
 from flatcell.db.models import Job, JobRun, JobStatus, Step, Trial
 from flatcell.db.session import Database
 from flatcell.jobs.service import cancel_job, create_job
+from tests.helpers import PATIENCE_S
 from tests.worker.helpers import start_worker, stop, wait_for
 
 pytestmark = pytest.mark.timeout(240)
@@ -47,7 +47,7 @@ def test_a_killed_worker_is_taken_over_and_no_step_is_lost_or_doubled(
     job_id = submit(db, "flatten", policy="random", trials=2, max_ops=4)
     a = start_worker(settings, lease_s=2.0, log=tmp_path / "a.log")
     try:
-        wait_for(lambda: steps_of(db, job_id).get(0, []), 90, "the first step")
+        wait_for(lambda: steps_of(db, job_id).get(0, []), PATIENCE_S, "the first step")
         os.kill(a.pid, signal.SIGKILL)  # no cleanup, no final write: the lease just lapses
         a.wait()
         killed_at = steps_of(db, job_id)
@@ -82,7 +82,8 @@ def test_a_takeover_right_after_an_unreachable_step_by_another_host_finishes_the
                     fault={"trial": 0, "step": 0, "kind": "unreachable"})
     a = start_worker(settings, lease_s=2.0, log=tmp_path / "a.log")
     try:
-        wait_for(lambda: steps_of(db, job_id).get(0, []), 90, "the first step", every=0.02)
+        wait_for(lambda: steps_of(db, job_id).get(0, []), PATIENCE_S, "the first step",
+                 every=0.02)
         os.kill(a.pid, signal.SIGKILL)
         a.wait()
     finally:
@@ -136,20 +137,21 @@ def test_a_nan_marks_the_step_failed_and_the_job_carries_on(settings: Settings, 
 def test_cancel_stops_a_running_job_promptly(settings: Settings, db: Database,
                                            tmp_path: Path) -> None:
     """A cancel lands between two physics steps (about 0.2 s here: `flatcell bench queue`
-    measures it); the test asks only that it lands, with room for a slow machine."""
+    measures how soon): the trial running when it came is the last one the job started, not
+    one of the 20 trials more. Counted in trials, not seconds, so a slow machine passes too."""
     job_id = submit(db, "flatten", policy="random", trials=20, max_ops=5)
     w = start_worker(settings, log=tmp_path / "w.log")
     try:
-        wait_for(lambda: steps_of(db, job_id), 90, "the first step")
+        wait_for(lambda: steps_of(db, job_id), PATIENCE_S, "the first step")
         with db.session(write=True) as s:
             cancel_job(s, job_id)
-        t0 = time.monotonic()
-        wait_for(lambda: job(db, job_id).status.finished, 60, "the cancel", every=0.02)
-        elapsed = time.monotonic() - t0
+        running = max(steps_of(db, job_id))  # a trial may start between this and the cancel
+        wait_for(lambda: job(db, job_id).status.finished, PATIENCE_S, "the cancel", every=0.02)
     finally:
         stop(w)
     assert job(db, job_id).status == JobStatus.cancelled
-    assert elapsed < 15.0, f"cancel took {elapsed:.2f} s"  # not one of 20 trials more
+    stepped = steps_of(db, job_id)  # the trials that ran a step, by index
+    assert max(stepped) <= running + 1 < 19, stepped
 
 
 def test_two_workers_never_run_the_same_job(settings: Settings, db: Database,

@@ -14,6 +14,7 @@ from flatcell.config import Settings
 from flatcell.db.models import JobStatus, Step, Trial, WorkerRow
 from flatcell.db.session import Database
 from sim.replay import load_frames
+from tests.helpers import PATIENCE_S
 from tests.worker.helpers import start_worker, stop, wait_for
 from tests.worker.test_worker_faults import job, submit
 
@@ -28,9 +29,9 @@ def test_a_flatten_job_is_recorded_and_replayed_by_the_workers_viewer(
         def registered() -> WorkerRow | None:
             with db.session() as s:
                 return s.scalars(select(WorkerRow).where(WorkerRow.viewer_url.is_not(None))).first()
-        row = wait_for(registered, 60, "the worker's viewer address")
+        row = wait_for(registered, PATIENCE_S, "the worker's viewer address")
         assert isinstance(row, WorkerRow) and row.viewer_url.startswith("http://127.0.0.1:")
-        page = httpx.get(row.viewer_url + "/", timeout=5)
+        page = httpx.get(row.viewer_url + "/", timeout=30)
         assert page.status_code == 200 and "<title>Viser</title>" in page.text
 
         job_id = submit(db, "flatten", policy="random", trials=1, max_ops=2, seed_start=3)
@@ -54,14 +55,14 @@ def test_a_flatten_job_is_recorded_and_replayed_by_the_workers_viewer(
             s.execute(update(WorkerRow).where(WorkerRow.id == row.id).values(
                 replay_trial_id=trial.id, replay_step_index=None, replay_seq=1))
         wait_for(lambda: f"replaying trial {trial.id} ({len(steps)} steps)" in log.read_text(),
-                 10, "the replay to start")
+                 PATIENCE_S, "the replay to start")
 
         def replaying() -> int | None:
             with db.session() as s:
                 return s.get(WorkerRow, row.id).replay_trial_id  # type: ignore[union-attr]
         assert replaying() == trial.id  # what GET /api/workers shows the dashboard
         # When it has played, the worker says so: the row no longer names a replay.
-        wait_for(lambda: replaying() is None, 60, "the replay to end")
+        wait_for(lambda: replaying() is None, PATIENCE_S, "the replay to end")
     finally:
         stop(worker)
     with db.session() as s:  # a stopped worker leaves no address behind to proxy to

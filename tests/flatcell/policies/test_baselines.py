@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections import Counter
 
+import cv2
 import numpy as np
 import pytest
 
@@ -13,7 +14,7 @@ from flatcell.cell import Action
 from flatcell.perception import Perception, perceive
 from flatcell.policies import Policy, make_policy
 from flatcell.policies.random_pair import RandomPair
-from flatcell.policies.wrinkle import WrinkleBaseline
+from flatcell.policies.wrinkle import WrinkleBaseline, ridge_strength
 from flatcell.synth import synth_fabric
 
 SPACING = 12  # perceive's default grid
@@ -101,16 +102,9 @@ FOLDS = [((128.0, 128.0), 90.0), ((115.0, 140.0), 60.0), ((140.0, 115.0), 120.0)
          ((120.0, 125.0), 75.0)]
 
 
-# BUG in wrinkle.py, reported, not fixed here: `ridge_strength` erodes the mask by 3 px (7×7),
-# but the σ = 2 Hessian of the black-to-white outline is still strong 3–5 px inside it. That ring
-# of "ridge" runs all round the cloth, so it outweighs a real fold (under camera noise) and is
-# found even on an evenly lit cloth, where step 4's short-axis pull should happen. Eroding by
-# about 3σ + 1 px (a 15×15 ellipse) makes both tests below pass; drop the marks then.
-OUTLINE_BUG = pytest.mark.xfail(strict=True, reason="wrinkle.py takes the ring just inside the "
-                                "cloth's outline for the wrinkle (erosion narrower than the blur)")
-
-
-@OUTLINE_BUG
+# The two tests below held version 1's outline bug: `ridge_strength` eroded the mask by 3 px
+# (7×7) while the σ = 2 Hessian of the dark-to-bright outline is still strong 3–5 px inside it,
+# so that ring outweighed a real fold under camera noise and was found on an evenly lit cloth.
 @pytest.mark.parametrize(("centre", "angle"), FOLDS)
 def test_wrinkle_pulls_across_the_fold_under_camera_noise(centre: tuple[float, float],
                                                           angle: float) -> None:
@@ -137,7 +131,6 @@ def test_wrinkle_finds_a_fold_on_a_clean_image() -> None:
                                               np.array([-np.sin(t), np.cos(t)])))
 
 
-@OUTLINE_BUG
 @pytest.mark.parametrize(("rows", "cols", "across"), [
     (slice(88, 168), slice(48, 208), (0.0, 1.0)),  # wide cloth: pull up–down
     (slice(48, 208), slice(88, 168), (1.0, 0.0)),  # tall cloth: pull left–right
@@ -177,6 +170,17 @@ def test_spread_sets_how_far_apart_the_points_go() -> None:
     side = np.sqrt(seen.segmentation.area_px)
     assert gap(near) == pytest.approx(2 * 0.15 * side, abs=SPACING)
     assert gap(far) == pytest.approx(2 * 0.35 * side, abs=SPACING)
+
+
+def test_an_evenly_lit_cloth_has_no_ridge_at_all() -> None:
+    """The outline's step is outside what `ridge_strength` looks at, whatever the cloth's
+    shape: nothing is left inside an evenly lit cloth to be taken for a wrinkle."""
+    img = np.zeros((256, 256, 3), np.uint8)
+    cv2.ellipse(img, (128, 128), (90, 60), 30, 0, 360, (220, 220, 220), -1)
+    seen = perceive(img, full_area_px=25_600)
+    gray = cv2.cvtColor(seen.image, cv2.COLOR_RGB2GRAY)
+    assert ridge_strength(gray, seen.segmentation.mask).max() < WrinkleBaseline().min_strength
+    assert WrinkleBaseline().largest_wrinkle(seen) is None
 
 
 def gap(action: Action) -> float:
