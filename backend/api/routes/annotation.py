@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Literal
 
 from fastapi import APIRouter, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse
 from sqlalchemy.orm import Session
 
@@ -82,13 +83,23 @@ def _progress(session: Session, user: Annotator, settings: SettingsDep) -> Progr
     return ProgressPublic(**p.__dict__)
 
 
+# The labelling loop's routes are async and run their database work (and a suggestion) in
+# one thread-pool call: a plain-def route takes a second hop for FastAPI's check of its
+# answer, which on the event loop is a look at a model it already is.
+
+
 @router.post("/next", response_model=NextResponse)
-def next_task(
+async def next_task(
     request: Request, db: DatabaseDep, settings: SettingsDep, cache: CandidateCache,
     user: Labeller, body: NextRequest | None = None,
 ) -> NextResponse:
     """Lease the next image to label; `task` is null when nothing is left for you. With a
     suggester set, the task carries its pair."""
+    return await run_in_threadpool(_next, request, db, settings, cache, user, body)
+
+
+def _next(request: Request, db: Database, settings: Settings, cache: CandidateCache,
+          user: Annotator, body: NextRequest | None) -> NextResponse:
     exclude = tuple((body or NextRequest()).exclude)
     with db.session(write=True) as session:
         image = service.next_image(session, user, labels_per_image=settings.labels_per_image,
@@ -108,10 +119,15 @@ def _public(annotation: object) -> AnnotationPublic:
 
 @router.post("/submit", status_code=201, response_model=AnnotationPublic,
              responses=errors(409))
-def submit(db: DatabaseDep, settings: SettingsDep, user: Labeller,
-           body: LabelRequest) -> AnnotationPublic:
+async def submit(db: DatabaseDep, settings: SettingsDep, user: Labeller,
+                 body: LabelRequest) -> AnnotationPublic:
     """Record the left and the right point: both candidates of the leased image, one per side.
     A label on a simulated image is then executed on the simulated cell (`execution_url`)."""
+    return await run_in_threadpool(_submit, db, settings, user, body)
+
+
+def _submit(db: Database, settings: Settings, user: Annotator,
+            body: LabelRequest) -> AnnotationPublic:
     suggested = None if body.suggestion is None else service.Suggested(
         policy=body.suggestion.policy, left_candidate_id=body.suggestion.left_candidate_id,
         right_candidate_id=body.suggestion.right_candidate_id)
@@ -126,17 +142,25 @@ def submit(db: DatabaseDep, settings: SettingsDep, user: Labeller,
 
 @router.post("/skip", status_code=201, response_model=AnnotationPublic,
              responses=errors(409))
-def skip(db: DatabaseDep, user: Labeller, body: SkipRequest) -> AnnotationPublic:
-    with db.session(write=True) as session:
-        return AnnotationPublic.model_validate(service.skip(
-            session, user, lease_token=body.lease_token, reason=body.reason,
-            lead_time_s=body.lead_time_s))
+async def skip(db: DatabaseDep, user: Labeller, body: SkipRequest) -> AnnotationPublic:
+    def work() -> AnnotationPublic:
+        with db.session(write=True) as session:
+            return AnnotationPublic.model_validate(service.skip(
+                session, user, lease_token=body.lease_token, reason=body.reason,
+                lead_time_s=body.lead_time_s))
+
+    return await run_in_threadpool(work)
 
 
 @router.post("/undo", response_model=UndoResponse, responses=errors(409))
-def undo(request: Request, db: DatabaseDep, settings: SettingsDep, cache: CandidateCache,
-         user: Labeller) -> UndoResponse:
+async def undo(request: Request, db: DatabaseDep, settings: SettingsDep, cache: CandidateCache,
+               user: Labeller) -> UndoResponse:
     """Undo your last label or skip; its image comes back to you to label again."""
+    return await run_in_threadpool(_undo, request, db, settings, cache, user)
+
+
+def _undo(request: Request, db: Database, settings: Settings, cache: CandidateCache,
+          user: Annotator) -> UndoResponse:
     with db.session(write=True) as session:
         undone, image = service.undo_last(session, user, lease_seconds=settings.lease_seconds)
         undone_public = AnnotationPublic.model_validate(undone)
