@@ -1,15 +1,19 @@
 """20 simulated labellers doing next → submit against the real server on 127.0.0.1.
 
-Reports round-trip p50/p95 per request and labels per second, then checks the database:
-every acknowledged label stored exactly once, no image labelled more often than allowed.
+Reports round-trip p50/p95 per request and labels per second, and the API process's CPU time
+per label (its own user + system time, what the server did: far steadier than the latencies
+on a machine busy with other work), then checks the database: every acknowledged label stored
+exactly once, no image labelled more often than allowed.
 """
 
 from __future__ import annotations
 
 import asyncio
+import os
 import random
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +21,7 @@ import httpx
 import numpy as np
 from sqlalchemy import func, select
 
-from bench.server import api_process, last_lines
+from bench.server import api_server, last_lines
 from flatcell.auth import create_key
 from flatcell.config import Settings
 from flatcell.db.migrate import upgrade
@@ -96,6 +100,27 @@ async def _load(base: str, keys: list[str], rounds: int, think_s: float) -> dict
 THINK_S = 0.5
 
 
+def cpu_s(pid: int) -> float | None:
+    """A process's user + system CPU seconds so far (Linux), or None."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _phase(pid: int, run: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+    """A load phase's figures and the API's CPU milliseconds per label it acknowledged."""
+    before = cpu_s(pid)
+    out = run()
+    after = cpu_s(pid)
+    labels = len(out["_acked"])
+    out["api_cpu_ms_per_label"] = (round((after - before) * 1000 / labels, 2)
+                                   if before is not None and after is not None and labels
+                                   else None)
+    return out
+
+
 def run(quick: bool = False) -> dict[str, Any]:
     labellers = 20
     rounds = 3 if quick else 15
@@ -110,14 +135,16 @@ def run(quick: bool = False) -> dict[str, Any]:
             for i in range(n_images):
                 ingest(s, store, encode_png(synth_fabric(i).image), settings, source="synthetic")
             keys = [create_key(s, f"labeller-{i}", "demonstrator")[1] for i in range(labellers)]
-        with api_process(data) as base:
+        with api_server(data) as (base, proc):
             try:
                 # Closed loop: each labeller fires its next request as soon as the last returns.
                 floor = asyncio.run(_health_floor(base, labellers, rounds))
-                closed = asyncio.run(_load(base, keys, rounds, think_s=0.0))
+                closed = _phase(proc.pid, lambda: asyncio.run(
+                    _load(base, keys, rounds, think_s=0.0)))
                 # Paced: a labeller looks at each image for 0.5 s ± 50% before clicking, about
                 # twice as fast as a practised person: 20 people at their very fastest.
-                paced = asyncio.run(_load(base, keys, rounds, think_s=THINK_S))
+                paced = _phase(proc.pid, lambda: asyncio.run(
+                    _load(base, keys, rounds, think_s=THINK_S)))
             except httpx.HTTPStatusError as exc:
                 raise RuntimeError(f"{exc}\n{last_lines(data / 'api.log')}") from None
         acked = closed.pop("_acked") + paced.pop("_acked")

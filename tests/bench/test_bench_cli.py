@@ -26,6 +26,7 @@ def test_annotate_bench_prints_figures_and_loses_nothing() -> None:
     for phase in ("closed_loop", "paced"):
         assert figures[phase]["labels"] == 60
         assert 0 < figures[phase]["p50_ms"] <= figures[phase]["p95_ms"]
+        assert figures[phase]["api_cpu_ms_per_label"] > 0  # the server's own time, per label
 
 
 def test_viewer_bench_counts_frames_for_one_and_five_clients() -> None:
