@@ -145,13 +145,15 @@ def _count_label(session: Session, image_id: int, delta: int) -> None:
 def _record(session: Session, annotation: Annotation, image: Image) -> Annotation:
     session.add(annotation)
     _release(image)
+    if annotation.kind == AnnotationKind.label and annotation.source == AnnotationSource.human:
+        # Counted in the lease's release, one UPDATE: human_labels = human_labels + 1 in SQL
+        # (the attribute reloads if read again), as _count_label does on its own.
+        image.human_labels = Image.human_labels + 1
     try:
         with session.begin_nested():
             session.flush()
     except IntegrityError:
         raise Conflict(f"you have already annotated image {image.id}; undo it first") from None
-    if annotation.kind == AnnotationKind.label and annotation.source == AnnotationSource.human:
-        _count_label(session, image.id, +1)
     return annotation
 
 

@@ -102,6 +102,9 @@ def test_submit_answers_from_the_rows_it_wrote(
     assert body["execution_url"] is None  # an uploaded image is not executed
     writes, reads = statements.take()
     assert any(s.startswith("insert into annotations") for s in writes)
+    # The lease released and the label counted in one statement.
+    assert [s for s in writes if s.startswith("update images")] == [
+        next(s for s in writes if "human_labels=(images.human_labels + ?)" in s)]
     # Its points were loaded to check them; its execution is known: no query to answer.
     assert not any("label_executions" in s for s in writes + reads), writes + reads
     assert reads == []
