@@ -61,8 +61,8 @@ def client(base: str, key: str | None = None) -> httpx.Client:
     # TCP_NODELAY: httpx's sync client writes headers and body separately, and Nagle's
     # algorithm with the server's delayed ACK would add ~40 ms to every request.
     nodelay = httpx.HTTPTransport(socket_options=[(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)])
-    return httpx.Client(base_url=base, headers={"X-API-Key": key} if key else {}, timeout=30,
-                        transport=nodelay)
+    return httpx.Client(base_url=base, headers={"X-API-Key": key} if key else {},
+                        timeout=PATIENCE_S, transport=nodelay)
 
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import httpx
 import pytest
 
-from tests.helpers import client
+from tests.helpers import PATIENCE_S, client
 
 
 def test_health_needs_no_key(as_role: dict[str, httpx.Client]) -> None:
@@ -33,7 +33,8 @@ def test_wrong_key_is_401(server: str) -> None:
 
 
 def test_bearer_header_works(server: str, keys) -> None:  # type: ignore[no-untyped-def]
-    with httpx.Client(base_url=server, headers={"Authorization": f"Bearer {keys.supervisor}"}) as c:
+    with httpx.Client(base_url=server, headers={"Authorization": f"Bearer {keys.supervisor}"},
+                      timeout=PATIENCE_S) as c:
         assert c.get("/api/auth/me").json()["role"] == "supervisor"
 
 

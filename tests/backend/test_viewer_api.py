@@ -77,14 +77,15 @@ def test_the_proxied_viewer_page_has_the_viewer_policy(as_role: dict[str, httpx.
 
 
 def token_for(server: str, key: str) -> str:
-    r = httpx.post(server + "/api/viewer/session", headers={"X-API-Key": key})
+    r = httpx.post(server + "/api/viewer/session", headers={"X-API-Key": key},
+                   timeout=PATIENCE_S)
     assert r.status_code == 200, r.text
     return r.json()["token"]
 
 
 def test_a_viewer_token_lets_the_sandboxed_frame_in(server: str, keys, settings: Settings,  # type: ignore[no-untyped-def]
                                                     worker: str) -> None:
-    with httpx.Client(base_url=server) as browser:
+    with httpx.Client(base_url=server, timeout=PATIENCE_S) as browser:
         assert browser.post("/api/viewer/session").status_code == 401
         r = browser.post("/api/viewer/session", headers={"X-API-Key": keys.demonstrator})
         assert r.status_code == 403
@@ -121,9 +122,10 @@ def test_a_viewer_token_is_no_api_key(server: str, keys) -> None:  # type: ignor
     token = token_for(server, keys.admin)
     for headers in ({"X-API-Key": token}, {"Authorization": f"Bearer {token}"}):
         for path in ("/api/auth/me", "/api/workers", "/api/admin/keys"):
-            r = httpx.get(server + path, headers=headers)
+            r = httpx.get(server + path, headers=headers, timeout=PATIENCE_S)
             assert r.status_code == 401 and "API key" in r.json()["detail"], (path, r.text)
-        r = httpx.post(server + "/api/viewer/session", headers=headers)  # nor gets more tokens
+        r = httpx.post(server + "/api/viewer/session", headers=headers,  # nor gets more tokens
+                       timeout=PATIENCE_S)
         assert r.status_code == 401
 
 
@@ -146,7 +148,7 @@ def test_bad_tokens_are_refused_with_their_reason(server: str, keys, db: Databas
              (foreign, 401, "invalid viewer token"), ("fc_nope", 401, "malformed"),
              *((t, 401, "invalid viewer token") for t in tampered)]
     for bad, code, text in cases:
-        r = httpx.get(f"{server}/viewer/{worker}/t/{bad}/")
+        r = httpx.get(f"{server}/viewer/{worker}/t/{bad}/", timeout=PATIENCE_S)
         assert r.status_code == code and text in r.json()["detail"], (bad, r.text)
         with pytest.raises(InvalidStatus) as err:
             connect(server.replace("http", "ws") + f"/viewer/{worker}/t/{bad}",
@@ -154,7 +156,8 @@ def test_bad_tokens_are_refused_with_their_reason(server: str, keys, db: Databas
                     open_timeout=PATIENCE_S).close()
         assert err.value.response.status_code == code, bad
         assert text in json.loads(err.value.response.body)["detail"], bad
-    assert httpx.get(f"{server}/viewer/{worker}/t/{token}/").status_code == 200
+    assert httpx.get(f"{server}/viewer/{worker}/t/{token}/",
+                     timeout=PATIENCE_S).status_code == 200
 
 
 def test_revoking_the_key_revokes_its_tokens(server: str, keys, db: Database,  # type: ignore[no-untyped-def]
@@ -162,10 +165,11 @@ def test_revoking_the_key_revokes_its_tokens(server: str, keys, db: Database,  #
     with db.session(write=True) as s:
         key = create_key(s, "late-shift", "supervisor")[1]
     token = token_for(server, key)
-    assert httpx.get(f"{server}/viewer/{worker}/t/{token}/").status_code == 200
+    assert httpx.get(f"{server}/viewer/{worker}/t/{token}/",
+                     timeout=PATIENCE_S).status_code == 200
     with db.session(write=True) as s:  # `flatcell keys revoke`, past the API's key cache
         revoke_key(s, key.split("_")[1])
-    r = httpx.get(f"{server}/viewer/{worker}/t/{token}/")
+    r = httpx.get(f"{server}/viewer/{worker}/t/{token}/", timeout=PATIENCE_S)
     assert r.status_code == 401 and "revoked" in r.json()["detail"]
 
 
@@ -294,7 +298,8 @@ def test_the_websocket_closes_when_its_key_is_revoked(  # type: ignore[no-untype
         assert isinstance(ws.recv(timeout=PATIENCE_S), bytes)
         prefix = key.split("_")[1]
         if how == "api":
-            with httpx.Client(base_url=server, headers={"X-API-Key": keys.admin}) as admin:
+            with httpx.Client(base_url=server, headers={"X-API-Key": keys.admin},
+                              timeout=PATIENCE_S) as admin:
                 assert admin.post(f"/api/admin/keys/{prefix}/revoke").status_code == 204
         else:  # `flatcell keys revoke` from another process: this one's key cache is stale
             with db.session(write=True) as s:

@@ -10,6 +10,7 @@ import httpx
 import pytest
 
 from flatcell.config import Settings
+from tests.helpers import PATIENCE_S
 from tests.worker.helpers import start_worker, stop
 
 pytestmark = pytest.mark.timeout(300)
@@ -35,7 +36,8 @@ def test_evaluate_random_and_wrinkle_on_three_seeds(server: str, keys, settings:
                                                      tmp_path: Path) -> None:
     worker = start_worker(settings, log=tmp_path / "worker.log")
     try:
-        with httpx.Client(base_url=server, headers={"X-API-Key": keys.client}) as c:
+        with httpx.Client(base_url=server, headers={"X-API-Key": keys.client},
+                          timeout=PATIENCE_S) as c:
             body = {"kind": "evaluate", "params": {"policies": ["random", "wrinkle"],
                                                    "seeds": 3, "max_ops": 2}}
             r = c.post("/api/jobs", json=body, headers={"Idempotency-Key": "e2e-eval"})
