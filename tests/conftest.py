@@ -19,6 +19,20 @@ from flatcell.db.session import Database
 from flatcell.storage import Store
 from tests.helpers import client, running_server
 
+# pytest-timeout's limits (the ini's `timeout` and each `timeout` mark) are written for this
+# machine alone; a machine several times slower, or this one under other work, must not fail on
+# them: each is stretched by this factor. They only stop a test that hangs.
+TIMEOUT_FACTOR = 3
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        mark = item.get_closest_marker("timeout")
+        base = float(mark.args[0]) if mark and mark.args else float(
+            item.config.getini("timeout") or 0)
+        if base > 0:
+            item.add_marker(pytest.mark.timeout(base * TIMEOUT_FACTOR), append=False)
+
 
 @pytest.fixture(scope="session")
 def migrated_template(tmp_path_factory: pytest.TempPathFactory) -> Path:

@@ -20,7 +20,7 @@ def run(settings: Settings, *args: str, ok: bool = True) -> subprocess.Completed
     env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir)}
     env.pop("FLATCELL_DATABASE_URL", None)
     proc = subprocess.run([sys.executable, "-m", "cli", *args], env=env,
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=600)
     if ok:
         assert proc.returncode == 0, proc.stderr
     return proc
@@ -170,7 +170,7 @@ def test_no_command_prints_the_database_password(settings: Settings) -> None:
            "FLATCELL_DATABASE_URL": url, "FLATCELL_VIEWER_ENABLED": "false"}
     for args in (["worker", "--once"], ["db", "upgrade"]):
         proc = subprocess.run([sys.executable, "-m", "cli", *args], env=env,
-                              capture_output=True, text=True, timeout=120)
+                              capture_output=True, text=True, timeout=600)
         assert "s3cret-pw" not in proc.stdout + proc.stderr, args
     from flatcell.secrets import safe_url
 
@@ -382,7 +382,7 @@ def test_ctrl_c_cancels_a_job_run_here(settings: Settings, tmp_path: Path) -> No
         wait_for(trial_running, 120, "the evaluation's first trial")
         assert [job_id for _, job_id in worker_rows(settings)] == [1]  # the worker runs job 1
         proc.send_signal(signal.SIGINT)
-        stdout, _ = proc.communicate(timeout=120)
+        stdout, _ = proc.communicate(timeout=600)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -25,7 +25,7 @@ def flatcell(settings: Settings, *args: str) -> subprocess.CompletedProcess[str]
     env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir), "MUJOCO_GL": "egl"}
     env.pop("FLATCELL_DATABASE_URL", None)
     return subprocess.run([sys.executable, "-m", "cli", *args], env=env, capture_output=True,
-                          text=True, timeout=500)
+                          text=True, timeout=1500)
 
 
 def test_a_round_in_one_command_then_resumed(settings: Settings, db: Database) -> None:

@@ -26,7 +26,7 @@ def run(settings: Settings, *args: str, env: dict[str, str] | None = None,
         if name not in (env or {}):
             full.pop(name, None)
     return subprocess.run([sys.executable, "-m", "cli", *args], env=full, capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=600)
 
 
 def _refused(proc: subprocess.CompletedProcess[str], *words: str) -> None:

@@ -18,7 +18,7 @@ NO_GL_ENV = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
 
 def test_annotate_bench_prints_figures_and_loses_nothing() -> None:
     proc = subprocess.run([sys.executable, "-m", "cli", "bench", "annotate", "--json",
-                           "--quick"], capture_output=True, text=True, timeout=240)
+                           "--quick"], capture_output=True, text=True, timeout=800)
     assert proc.returncode == 0, proc.stderr[-3000:]
     figures = json.loads(proc.stdout)
     assert figures["acknowledged"] == figures["stored"] == 20 * 3 * 2  # labellers×rounds×phases
@@ -31,7 +31,7 @@ def test_annotate_bench_prints_figures_and_loses_nothing() -> None:
 
 def test_viewer_bench_counts_frames_for_one_and_five_clients() -> None:
     proc = subprocess.run([sys.executable, "-m", "cli", "bench", "viewer", "--json",
-                           "--quick"], capture_output=True, text=True, timeout=240,
+                           "--quick"], capture_output=True, text=True, timeout=800,
                           env=NO_GL_ENV)
     assert proc.returncode == 0, proc.stderr[-3000:]
     figures = json.loads(proc.stdout)  # viser's banner went to stderr: stdout is one object
@@ -47,7 +47,7 @@ def test_viewer_bench_counts_frames_for_one_and_five_clients() -> None:
 
 def bench_json(name: str) -> dict:
     proc = subprocess.run([sys.executable, "-m", "cli", "bench", name, "--json",
-                           "--quick"], capture_output=True, text=True, timeout=300,
+                           "--quick"], capture_output=True, text=True, timeout=800,
                           env=NO_GL_ENV)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout)

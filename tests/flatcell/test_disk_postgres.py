@@ -66,7 +66,7 @@ def test_gc_and_usage_on_postgres(pg_db: tuple[str, Database], tmp_path: Path) -
         backup_sqlite(url, tmp_path / "x.db")
     # The advised command works as printed (FILE filled in), and pg_restore reads its output.
     command = pg_dump_hint(url).split(" (")[0].replace("FILE", str(tmp_path / "dump.pgc"))
-    subprocess.run(shlex.split(command), check=True, capture_output=True, timeout=60)
+    subprocess.run(shlex.split(command), check=True, capture_output=True, timeout=300)
     listing = subprocess.run(["pg_restore", "--list", str(tmp_path / "dump.pgc")], check=True,
-                             capture_output=True, text=True, timeout=60).stdout
+                             capture_output=True, text=True, timeout=300).stdout
     assert "TABLE public steps" in listing

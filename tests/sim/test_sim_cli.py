@@ -14,7 +14,7 @@ import pytest
 ENV = {**os.environ, "MUJOCO_GL": "egl"}
 
 
-def flatcell(*args: str, timeout: int = 300) -> subprocess.CompletedProcess[str]:
+def flatcell(*args: str, timeout: int = 800) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "cli", *args], env=ENV,
                           capture_output=True, text=True, timeout=timeout)
 
