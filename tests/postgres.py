@@ -47,7 +47,8 @@ def postgres_server(root: Path) -> Iterator[str]:
                    check=True, capture_output=True)
     # -t: pg_ctl's own wait is 60 s by default, short of what a slow machine may need.
     subprocess.run(_as_postgres([_bin("pg_ctl"), "-D", str(data), "-l", str(root / "log"), "-w",
-                                 "-t", str(int(PATIENCE_S)), "-o", f"-p {port} -k {sock} -c listen_addresses=127.0.0.1 "
+                                 "-t", str(int(PATIENCE_S)),
+                                 "-o", f"-p {port} -k {sock} -c listen_addresses=127.0.0.1 "
                                        f"-c fsync=off -c max_connections=100",
                                  "start"]), check=True, capture_output=True)
     try:
