@@ -41,14 +41,15 @@ def test_gc_frees_only_finished_old_trials(db: Database, store: Store) -> None:
     gone = make_trial(db, store, gone_job, finished_at=old, steps=4)
     kept = [live, done_in_running, queued, interrupted, shard_trial]
 
-    dry = collect(db, store, 7 * DAY, dry_run=True)
+    now = utcnow()  # one clock for both runs: each would read its own, a second apart or not
+    dry = collect(db, store, 7 * DAY, dry_run=True, now=now)
     assert (dry.trials, dry.step_states, dry.replay_files) == (1, 4, 4)
     assert dry.step_state_bytes == gone.state_bytes
     assert dry.replay_bytes == gone.replay_bytes
     assert all(p.exists() for p in gone.replay_paths)  # a dry run removes nothing
     assert all(has for has, _ in stored(db, gone.trial_id))
 
-    report = collect(db, store, 7 * DAY)
+    report = collect(db, store, 7 * DAY, now=now)
     assert report.as_dict() | {"seconds": 0} == dry.as_dict() | {"seconds": 0, "dry_run": False}
     assert report.bytes_freed == gone.state_bytes + gone.replay_bytes
     assert report.errors == []
