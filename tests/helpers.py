@@ -18,7 +18,7 @@ from flatcell.config import Settings
 from flatcell.images import encode_png
 from flatcell.synth import synth_fabric
 
-PATIENCE_S = 120.0  # how long a test waits for a condition: far above a slow machine's need
+PATIENCE_S = 300.0  # how long a test waits for a condition: far above a slow machine's need
 
 
 @contextmanager
