@@ -147,10 +147,11 @@ class Appearance:
             r2 = ((xx - w / 2) ** 2 + (yy - h / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
             out *= (1.0 - self.vignetting * r2)[..., None]
         if self.blur_sigma_px > 0:
-            out = cv2.GaussianBlur(out, (0, 0), self.blur_sigma_px)
+            out = np.asarray(cv2.GaussianBlur(out, (0, 0), self.blur_sigma_px), np.float32)
         if any(self.shift_px):
-            m = np.float32([[1, 0, self.shift_px[0]], [0, 1, self.shift_px[1]]])
-            out = cv2.warpAffine(out, m, (w, h), borderMode=cv2.BORDER_REPLICATE)
+            m = np.array([[1, 0, self.shift_px[0]], [0, 1, self.shift_px[1]]], np.float32)
+            out = np.asarray(cv2.warpAffine(out, m, (w, h), borderMode=cv2.BORDER_REPLICATE),
+                             np.float32)
         if self.noise_sigma > 0:
             rng = np.random.default_rng([self.seed, 2, frame])
             out += rng.normal(0.0, self.noise_sigma, size=out.shape).astype(np.float32)
@@ -163,7 +164,8 @@ def _rgb(rng: np.random.Generator, lo: float, hi: float, sat: float = 1.0) -> RG
     v = rng.uniform(lo, hi)
     s = rng.uniform(0, sat)
     hue = rng.uniform(0, 1)
-    r, g, b = cv2.cvtColor(np.float32([[[hue * 360, s, v]]]), cv2.COLOR_HSV2RGB)[0, 0]
+    hsv = np.array([[[hue * 360, s, v]]], np.float32)
+    r, g, b = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0]
     return (float(r), float(g), float(b))
 
 

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from flatcell.learning.critic import CriticEnsemble
 from flatcell.learning.crop import Crop
 from flatcell.learning.data import preprocess
 from flatcell.perception import Perception
@@ -125,7 +126,7 @@ class DistillConfig:
 Progress = Callable[[int, dict[str, float]], None]
 
 
-def _losses(pn: torch.nn.Module, an: torch.nn.Module, critic: torch.nn.Module | None,
+def _losses(pn: torch.nn.Module, an: torch.nn.Module, critic: CriticEnsemble | None,
             b: dict[str, torch.Tensor], cfg: DistillConfig) -> dict[str, torch.Tensor]:
     grasp = pn(b["seg"], b["candidates"])
     out = {"pn": torch.mean((grasp - b["pn"]) ** 2) * cfg.pn_weight}
@@ -145,7 +146,7 @@ def _losses(pn: torch.nn.Module, an: torch.nn.Module, critic: torch.nn.Module | 
     return out
 
 
-def distill(pn: torch.nn.Module, an: torch.nn.Module, critic: torch.nn.Module | None,
+def distill(pn: torch.nn.Module, an: torch.nn.Module, critic: CriticEnsemble | None,
             data: DistillArrays, cfg: DistillConfig,
             progress: Progress | None = None) -> dict[str, Any]:
     """Fine-tune the student's networks in place; returns curves and the held-out losses (a
@@ -191,8 +192,8 @@ def distill(pn: torch.nn.Module, an: torch.nn.Module, critic: torch.nn.Module | 
             for k, x in losses.items():
                 sums[k] = sums.get(k, 0.0) + float(x.detach()) * len(idx)
         row = {f"train_{k}": s / len(train) for k, s in sums.items()} | evaluate()
-        for k, x in row.items():
-            curves.setdefault(k, []).append(round(x, 6))
+        for k, value in row.items():
+            curves.setdefault(k, []).append(round(value, 6))
         if progress is not None:
             progress(epoch, row)
     for net in nets:

@@ -118,9 +118,9 @@ def segment_on(image: np.ndarray, background: BackgroundModel, *, kernel_px: int
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (kernel_px, kernel_px))
     # Close first: where a printed pattern's edge blends to the table's colour, thin gaps
     # split the cloth, and opening first would erase the stripes between them.
-    binary = cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel)
-    binary = cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    closed = cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel)
+    opened = cv2.morphologyEx(closed, cv2.MORPH_OPEN, kernel)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
     if count < 2:
         raise NoFabricError("no fabric found: nothing differs from the empty table")
     largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
