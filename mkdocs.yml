@@ -48,6 +48,7 @@ nav:
   - Jobs and REST clients: jobs.md
   - The API: api.md
   - The simulated cell: simulation.md
+  - Perception for any table: perception.md
   - Imitation learning: learning.md
   - Reinforcement learning: rl.md
   - Monitoring: monitoring.md
