@@ -9,7 +9,7 @@ import hmac
 import secrets
 
 from sqlalchemy import select, update
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, joinedload
 
 from flatcell.db.models import Annotator, ApiKey, Role, utcnow
 from flatcell.errors import Conflict, InvalidInput, NotFound
@@ -46,7 +46,9 @@ def live_key(session: Session, key: str) -> ApiKey | None:
     parts = key.split("_", 2)
     if len(parts) != 3 or parts[0] != "fc":
         return None
-    row = session.scalar(select(ApiKey).where(ApiKey.prefix == parts[1]))
+    # Its annotator in the same statement: the API's key cache refreshes every key this way.
+    row = session.scalar(select(ApiKey).options(joinedload(ApiKey.annotator))
+                         .where(ApiKey.prefix == parts[1]))
     if row is None or row.revoked_at is not None:
         return None
     if not hmac.compare_digest(row.key_hash, hash_key(key)):

@@ -327,19 +327,20 @@ class Progress:
 
 
 def progress(session: Session, annotator: Annotator, *, labels_per_image: int) -> Progress:
-    counts = dict(
-        session.execute(
-            select(Annotation.kind, func.count())
-            .where(Annotation.annotator_id == annotator.id, Annotation.undone_at.is_(None))
-            .group_by(Annotation.kind)
-        ).all()
-    )
-    remaining = session.scalar(
+    """The annotator's live labels and skips, the images still open to them, all images: one
+    statement (every next, undo and progress call asks)."""
+    def live(kind: AnnotationKind):  # type: ignore[no-untyped-def]
+        return (select(func.count(Annotation.id))
+                .where(Annotation.annotator_id == annotator.id, Annotation.undone_at.is_(None),
+                       Annotation.kind == kind).scalar_subquery())
+
+    labelled, skipped, remaining, total = session.execute(select(
+        live(AnnotationKind.label), live(AnnotationKind.skip),
         select(func.count(Image.id)).where(_open_for(annotator, labels_per_image))
-    )
-    total = session.scalar(select(func.count(Image.id)))
-    return Progress(labelled=counts.get(AnnotationKind.label, 0),
-                    skipped=counts.get(AnnotationKind.skip, 0),
+        .scalar_subquery(),
+        select(func.count(Image.id)).scalar_subquery(),
+    )).one()
+    return Progress(labelled=int(labelled or 0), skipped=int(skipped or 0),
                     remaining=int(remaining or 0), total_images=int(total or 0))
 
 

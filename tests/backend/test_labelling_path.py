@@ -81,7 +81,8 @@ def test_next_leases_in_the_write_transaction_and_reads_the_rest_after_it(
     assert writes and any(s.startswith("update images set lease_token") for s in writes)
     # The candidates and the progress counts are no write's work: not under the write lock.
     assert not any("from candidates" in s or "count(" in s for s in writes), writes
-    assert any("from candidates" in s for s in reads) and any("count(" in s for s in reads)
+    assert any("from candidates" in s for s in reads)
+    assert len([s for s in reads if "count(" in s]) == 1  # the progress: one statement
     assert not any("api_keys" in s for s in writes + reads)  # the key came from the cache
 
 
@@ -112,7 +113,7 @@ def test_submit_answers_from_the_rows_it_wrote(
 
 def test_a_cached_key_is_checked_on_the_event_loop(
         app_client: tuple[Client, str, Statements], monkeypatch: pytest.MonkeyPatch) -> None:
-    c, key, _ = app_client
+    c, key, statements = app_client
     hops: list[object] = []
     real = deps.run_in_threadpool
 
@@ -124,8 +125,12 @@ def test_a_cached_key_is_checked_on_the_event_loop(
     assert c.post("/api/annotation/next", json={"exclude": []}).status_code == 200
     assert hops == []  # the body limit's key check and the route's, both from the cache
     c.app.state.key_cache.clear()
+    statements.take()
     assert c.post("/api/annotation/next", json={"exclude": []}).status_code == 200
     assert hops and all(h is deps.resolve_key_cached for h in hops)
+    # A refresh reads the key and its owner in one statement.
+    keys = [s for s in statements.take()[1] if "from api_keys" in s]
+    assert len(keys) == 1 and "annotators" in keys[0]
     # A key never seen is looked up (in a thread) and refused before the body is read.
     r = c.post("/api/annotation/next", json={"exclude": []},
                headers={"X-API-Key": key[:-2] + "xx"})
