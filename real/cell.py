@@ -180,11 +180,13 @@ def real_cell(settings: Settings) -> RealCell:
     if settings.real_calibration is None or not settings.real_calibration.exists():
         raise InvalidInput("the real cell needs a calibration: run `flatcell calibrate` and set "
                            "FLATCELL_REAL_CALIBRATION to the file it wrote")
-    camera = cell_camera(settings)
-    try:  # the camera is closed again if the arms cannot be had
-        arms = load_factory(settings.real_arms)(settings)
+    arms = load_factory(settings.real_arms)(settings)  # first: a twin's arms start its camera
+    try:  # the arms are closed again if the camera cannot be had
+        camera = cell_camera(settings)
     except BaseException:
-        camera.close()
+        close = getattr(arms, "close", None)
+        if callable(close):
+            close()
         raise
     store = Store(settings.data_dir)
     background = (BackgroundModel.load(store.background_model)
