@@ -18,7 +18,8 @@ from backend.main import FRONTEND_DIST
 from flatcell.db.models import PolicyVersion, Trial
 from tests.backend.test_annotation_api import label, nxt, seed
 from tests.e2e.browser import chromium, watch_csp
-from tests.helpers import fabric_png
+from tests.helpers import PATIENCE_S, fabric_png
+from tests.worker.helpers import wait_for
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
 
@@ -75,7 +76,9 @@ def test_start_refuse_follow_and_cancel_jobs_from_the_form(server: str, keys, db
         form.locator('[data-path="max_ops"]').fill("3")
         page.click("#new-job-submit")
         expect(error).to_have_text("")
-        jobs = sup.get("/api/jobs").json()["data"]
+        # The error clears as the request leaves: wait for the job itself, not a moment.
+        jobs = wait_for(lambda: sup.get("/api/jobs").json()["data"] or None, PATIENCE_S,
+                        "the job the form created")
         assert len(jobs) == 1
         first = jobs[0]
         assert first["kind"] == "evaluate"
