@@ -22,14 +22,9 @@ import numpy as np
 from flatcell.appearances import APPEARANCE_SETS
 from flatcell.episode import Seeing
 from flatcell.perception import Perception, PerceptionSettings, perceive
-from flatcell.vision.segment import NoFabricError
+from flatcell.vision.segment import NoFabricError, mask_iou
 
 TABLE2_FIRST_SEED = 5000  # the stored table2 list is 5000–5049 (flatcell/seedlists.py)
-
-
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    union = float(np.logical_or(a, b).sum())
-    return float(np.logical_and(a, b).sum()) / union if union else 0.0
 
 
 def _refused(see: Seeing, obs: Any, last: Perception | None = None) -> bool:
@@ -58,13 +53,13 @@ def run(*, quick: bool = False, seeds: int = 50) -> dict[str, Any]:
             obs = cell.reset(seed, appearance=name)
             truth = cell.true_mask()
             try:
-                iou_old.append(_iou(perceive(obs.image, full_area_px=obs.full_area_px)
+                iou_old.append(mask_iou(perceive(obs.image, full_area_px=obs.full_area_px)
                                     .segmentation.mask, truth))
             except NoFabricError:
                 iou_old.append(0.0)
             if obs.background is not None:
                 try:
-                    iou_new.append(_iou(see(obs, None).segmentation.mask, truth))
+                    iou_new.append(mask_iou(see(obs, None).segmentation.mask, truth))
                 except NoFabricError:
                     iou_new.append(0.0)
             good_refused += _refused(see, obs)

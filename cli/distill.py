@@ -36,6 +36,7 @@ def distill(
     from flatcell.learning.critic import load_critic
     from flatcell.learning.distill import DistillConfig, distill as run_distill
     from flatcell.learning.train import checkpoint_blob, load_checkpoint
+    from flatcell.policies.shipped import half_precision
     from flatcell.storage import Store
     from sim.distill import gather_parallel, load_parts
 
@@ -59,8 +60,9 @@ def distill(
     report = run_distill(pn, an, critic, data, dcfg,
                          progress=lambda e, row: err.print(f"epoch {e + 1}: " + ", ".join(
                              f"{k} {v:.4f}" for k, v in row.items())))
-    half = lambda net: {k: v.half() if v.is_floating_point() else v  # noqa: E731
-                        for k, v in net.state_dict().items()}
+    def half(net: torch.nn.Module) -> dict:
+        return half_precision(net.state_dict())
+
     shipped = {"pn": half(pn), "an": half(an),
                "config": {**blob["config"], "input_norm": "canonical"},
                "policy": options, "curves": {"distill": report["curves"]},

@@ -236,8 +236,8 @@ def draw(name: str, seed: int) -> Appearance:
     if name not in SETS:
         raise ValueError(f"unknown appearance set {name!r}; choose from {sorted(SETS)}")
     sampler = SETS[name]
-    if sampler is None:
-        return Appearance(set=name, seed=seed)
+    if sampler is None:  # nothing varies: one clean appearance, whatever the seed
+        return Appearance(set=name, seed=0)
     rng = np.random.default_rng([seed, 0x0A77])
     return Appearance(set=name, seed=seed, textured=True, **sampler(rng))
 

@@ -169,9 +169,14 @@ class SimCell(Cell):
     def true_mask(self) -> np.ndarray:
         """The cloth's pixels as the camera sees them (projected triangles, with the image's
         calibration error): what segmentation should find."""
+        return self._projected(np.asarray(self.appearance.shift_px))
+
+    def _projected(self, offset_px: np.ndarray | None = None) -> np.ndarray:
+        """The cloth's triangles through the camera, filled: {0, 1} at the image's size."""
         size = self.scene_config.image_size
-        px = self._calibration.world_to_pixel(self.cloth()) + np.asarray(
-            self.appearance.shift_px)
+        px = self._calibration.world_to_pixel(self.cloth())
+        if offset_px is not None:
+            px = px + offset_px
         canvas = np.zeros((size, size), np.uint8)
         cv2.fillPoly(canvas, list(np.round(px[self.index.elements]).astype(np.int32)), 1)
         return canvas
@@ -321,7 +326,7 @@ class SimCell(Cell):
         if fabric != self.fabric.code:
             self._load(fabric)
         if isinstance(appearance, str):  # a set's name: its draw for this seed
-            appearance = draw(appearance, seed) if appearance != CLEAN else draw(CLEAN, 0)
+            appearance = draw(appearance, seed)
         if appearance != self.appearance:
             self.set_appearance(appearance)
         path = (None if self.library is None else
@@ -402,12 +407,7 @@ class SimCell(Cell):
     def geometric_coverage(self) -> float:
         """The cloth's projected area through the camera over the flat area: the generator's
         coverage window, and a cross-check of the segmentation."""
-        size = self.scene_config.image_size
-        px = self._calibration.world_to_pixel(self.cloth())
-        canvas = np.zeros((size, size), np.uint8)
-        tris = np.round(px[self.index.elements]).astype(np.int32)
-        cv2.fillPoly(canvas, list(tris), 1)
-        return float(canvas.sum()) / self.full_area_px
+        return float(self._projected().sum()) / self.full_area_px
 
     def hover(self, action: Action) -> None:
         """Both pads 3 cm over the cloth at their points (for pictures)."""

@@ -16,16 +16,11 @@ from flatcell.episode import Seeing
 from flatcell.learning.distill import DistillArrays, TeacherView, sample_arrays, teacher_view
 from flatcell.perception import Perception
 from flatcell.policies.learned import LearnedPolicy
-from flatcell.vision.segment import NoFabricError
+from flatcell.vision.segment import NoFabricError, mask_iou
 from sim.appearance import draw
 from sim.cell import SimCell
 
 MIN_IOU = 0.8  # a varied picture whose mask is this far from the clean one teaches nothing
-
-
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    union = float(np.logical_or(a, b).sum())
-    return float(np.logical_and(a, b).sum()) / union if union else 0.0
 
 
 def gather(teacher_path: Path, seeds: list[int], *, pictures: int, ops: int, out: Path,
@@ -61,7 +56,7 @@ def gather(teacher_path: Path, seeds: list[int], *, pictures: int, ops: int, out
                 except NoFabricError:
                     skipped += 1
                     continue
-                if other.refusal is not None or _iou(other.segmentation.mask,
+                if other.refusal is not None or mask_iou(other.segmentation.mask,
                                                      seen.segmentation.mask) < MIN_IOU:
                     skipped += 1
                     continue

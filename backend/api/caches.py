@@ -50,11 +50,9 @@ class LRU(Generic[K, V]):
 
     def get_or_load(self, key: K, load: Callable[[], V]) -> V:
         now = time.monotonic()
-        with self._lock:
-            hit = self._data.get(key)
-            if hit is not None and (self.ttl_s is None or now - hit[0] < self.ttl_s):
-                self._data.move_to_end(key)
-                return hit[1]
+        hit = self.peek(key)
+        if not isinstance(hit, Missing):
+            return hit
         value = load()
         with self._lock:
             self._data[key] = (now, value)

@@ -95,6 +95,11 @@ def register_shipped(session: Session, data_dir: Path, *,
     return added
 
 
+def half_precision(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """A network's weights as they ship: floating tensors in half precision."""
+    return {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
+
+
 def pack(session: Session, data_dir: Path, policy: str, out: Path, *,
          options: dict[str, Any], parent: str | None = None) -> int:
     """Write learned/NAME@V as a shippable file: half-precision weights, its settings, decision
@@ -106,8 +111,7 @@ def pack(session: Session, data_dir: Path, policy: str, out: Path, *,
         raise InvalidInput(f"unknown policy {policy!r}")
     blob = torch.load(checkpoint_file(Store(data_dir), row), map_location="cpu",
                       weights_only=True)
-    half = {net: {k: v.half() if v.is_floating_point() else v for k, v in blob[net].items()}
-            for net in ("pn", "an", "critic") if net in blob}
+    half = {net: half_precision(blob[net]) for net in ("pn", "an", "critic") if net in blob}
     extra = {k: blob[k] for k in ("critic_config", "rl") if k in blob}  # RL policies
     curves: dict[str, dict[str, list[float]]] = {}
     for m in session.scalars(select(TrainingMetric).where(TrainingMetric.policy_id == row.id)

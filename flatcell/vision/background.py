@@ -26,7 +26,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from flatcell.vision.segment import NoFabricError, Segmentation, to_gray
+from flatcell.vision.segment import (
+    NoFabricError,
+    Segmentation,
+    largest_component,
+    masked,
+    to_gray,
+)
 
 NOISE_FLOOR = 2.0  # ΔE: no pixel of the table is trusted to vary less than this
 MIN_DELTA_E = 10.0  # ΔE: a pixel differing from the table by less is never fabric
@@ -120,18 +126,16 @@ def segment_on(image: np.ndarray, background: BackgroundModel, *, kernel_px: int
     # split the cloth, and opening first would erase the stripes between them.
     closed = cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel)
     opened = cv2.morphologyEx(closed, cv2.MORPH_OPEN, kernel)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
-    if count < 2:
+    region = largest_component(opened)
+    if region is None:
         raise NoFabricError("no fabric found: nothing differs from the empty table")
-    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    mask = fill_holes((labels == largest).astype(np.uint8))
+    mask = fill_holes(region[0])  # its area and centroid change with the holes filled
     area = int(mask.sum())
     if area < min_fraction * mask.size:
         raise NoFabricError(f"no fabric found: the largest region that differs from the table "
                             f"covers {area} px, under {min_fraction:.1%} of the image")
     ys, xs = np.nonzero(mask)
-    seg = image * (mask[..., None] if image.ndim == 3 else mask)
-    return Segmentation(mask=mask, seg=seg, area_px=area,
+    return Segmentation(mask=mask, seg=masked(image, mask), area_px=area,
                         centroid=(float(xs.mean()), float(ys.mean())),
                         threshold=float(np.median(cut)))
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from flatcell.vision.segment import Segmentation
+from flatcell.vision.segment import Segmentation, mask_iou
 
 
 @dataclass(frozen=True)
@@ -81,9 +81,7 @@ class Trust:
         return None
 
     def jumped(self, seg: Segmentation, last: Segmentation, full_area_px: float) -> str | None:
-        inter = float(np.logical_and(seg.mask, last.mask).sum())
-        union = float(np.logical_or(seg.mask, last.mask).sum())
-        overlap = inter / union if union else 1.0
+        overlap = mask_iou(seg.mask, last.mask, empty=1.0)
         side = np.sqrt(full_area_px)
         move = float(np.hypot(seg.centroid[0] - last.centroid[0],
                               seg.centroid[1] - last.centroid[1])) / side

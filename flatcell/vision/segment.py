@@ -30,6 +30,29 @@ class Segmentation:
         return min(1.0, self.area_px / float(full_area_px))
 
 
+def mask_iou(a: np.ndarray, b: np.ndarray, *, empty: float = 0.0) -> float:
+    """Intersection over union of two masks (``empty`` when both are empty)."""
+    union = float(np.logical_or(a, b).sum())
+    return float(np.logical_and(a, b).sum()) / union if union else empty
+
+
+def largest_component(binary: np.ndarray) -> tuple[np.ndarray, int, tuple[float, float]] | None:
+    """The largest 8-connected region of a binary image: its {0, 1} mask, area and centroid
+    (x, y); None when there is none."""
+    count, labels, stats, centroids = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    if count < 2:
+        return None
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    cx, cy = centroids[largest]
+    return ((labels == largest).astype(np.uint8), int(stats[largest, cv2.CC_STAT_AREA]),
+            (float(cx), float(cy)))
+
+
+def masked(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The image with everything off the mask set to 0 (I_seg)."""
+    return image * (mask[..., None] if image.ndim == 3 else mask)
+
+
 def to_gray(image: np.ndarray) -> np.ndarray:
     if image.ndim == 2:
         return image
@@ -57,12 +80,10 @@ def segment(
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (kernel_px, kernel_px))
     binary = cv2.morphologyEx(binary, cv2.MORPH_OPEN, kernel)
     binary = cv2.morphologyEx(binary, cv2.MORPH_CLOSE, kernel)
-    count, labels, stats, centroids = cv2.connectedComponentsWithStats(binary, connectivity=8)
-    if count < 2:
+    region = largest_component(binary)
+    if region is None:
         raise NoFabricError("no fabric found: nothing stands out from the black background")
-    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    area = int(stats[largest, cv2.CC_STAT_AREA])
-    mask = (labels == largest).astype(np.uint8)
+    mask, area, centroid = region
     if area < min_fraction * gray.size:
         raise NoFabricError(
             f"no fabric found: the largest bright region covers {area} px, "
@@ -74,7 +95,5 @@ def segment(
             f"no fabric found: the region is only {contrast:.0f} grey levels brighter than "
             f"the background (need {min_contrast:.0f}); is the background black?"
         )
-    seg = image * (mask[..., None] if image.ndim == 3 else mask)
-    cx, cy = centroids[largest]
-    return Segmentation(mask=mask, seg=seg, area_px=area, centroid=(float(cx), float(cy)),
+    return Segmentation(mask=mask, seg=masked(image, mask), area_px=area, centroid=centroid,
                         threshold=float(threshold))

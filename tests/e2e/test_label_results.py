@@ -25,16 +25,25 @@ from worker.runner import Worker
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
 
-def test_accept_a_suggestion_with_enter_and_see_the_label_executed(
-        settings: Settings, db: Database, tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+def simulated_queue(settings: Settings, db: Database, *, count: int,
+                    seed_start: int) -> tuple[Settings, str, str]:
+    """The shipped policies, a demonstrator's and a supervisor's key, and ``count`` simulated
+    images (with their starts) in the queue: the settings to serve them with (no viewer,
+    learned/il@1 suggesting) and the two keys."""
     assert (FRONTEND_DIST / "index.html").exists(), "build the frontend first: make build"
     quiet = settings.model_copy(update={"viewer_enabled": False, "suggester": "learned/il@1"})
     with db.session(write=True) as s:
         register_shipped(s, settings.data_dir)
         key = create_key(s, "dee", "demonstrator")[1]
         supervisor = create_key(s, "sam", "supervisor")[1]
-        create_job(s, "generate", {"count": 3, "seed_start": 720}, created_by=None)
-    Worker(quiet, lease_s=5).run(exit_when_idle=True)  # the simulated images, with their starts
+        create_job(s, "generate", {"count": count, "seed_start": seed_start}, created_by=None)
+    Worker(quiet, lease_s=5).run(exit_when_idle=True)
+    return quiet, key, supervisor
+
+
+def test_accept_a_suggestion_with_enter_and_see_the_label_executed(
+        settings: Settings, db: Database, tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    quiet, key, supervisor = simulated_queue(settings, db, count=3, seed_start=720)
     monkeypatch.setenv("FLATCELL_VIEWER_ENABLED", "false")
     worker = start_worker(settings, lease_s=5, log=tmp_path / "worker.log")
     try:

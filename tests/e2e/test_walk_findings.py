@@ -13,19 +13,16 @@ import httpx
 import pytest
 from playwright.sync_api import Page, expect
 
-from backend.main import FRONTEND_DIST
-from flatcell.auth import create_key
 from flatcell.config import Settings
 from flatcell.db.models import Job, JobStatus, Step, Trial, WorkerRow, utcnow
 from flatcell.db.session import Database
-from flatcell.jobs.service import create_job
 from flatcell.policies.shipped import register_shipped
 from flatcell.storage import Store
 from tests.e2e.browser import chromium, watch_csp
 from tests.e2e.test_annotate_page import shown_image, wait_for_new_image
 from tests.e2e.test_dashboard_pages import log_in
+from tests.e2e.test_label_results import simulated_queue
 from tests.helpers import fabric_png, running_server
-from worker.runner import Worker
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
@@ -34,14 +31,7 @@ SQUARE = [[[60, 60], [190, 60], [190, 190], [60, 190]]]
 
 def test_a_suggestion_backspace_the_waiting_result_and_the_outline(
         settings: Settings, db: Database) -> None:
-    assert (FRONTEND_DIST / "index.html").exists(), "build the frontend first: make build"
-    quiet = settings.model_copy(update={"viewer_enabled": False, "suggester": "learned/il@1"})
-    with db.session(write=True) as s:
-        register_shipped(s, settings.data_dir)
-        key = create_key(s, "dee", "demonstrator")[1]
-        supervisor = create_key(s, "sam", "supervisor")[1]
-        create_job(s, "generate", {"count": 2, "seed_start": 730}, created_by=None)
-    Worker(quiet, lease_s=5).run(exit_when_idle=True)  # simulated images: a label is executed
+    quiet, key, supervisor = simulated_queue(settings, db, count=2, seed_start=730)
     # No worker from here on: each label's execution stays queued.
     with running_server(quiet) as base, chromium() as browser, \
             httpx.Client(base_url=base, headers={"X-API-Key": supervisor}) as sup:
