@@ -23,8 +23,9 @@ from flatcell.calibration import Calibration, OffTable
 from flatcell.cell import Action, Cell, CellUnstable, Observation, Outcome
 from flatcell.control import SIDES, PressPull, PressPullConfig, Unreachable
 from flatcell.control.safety import SafeDualArm, SafetyLimits, SafetyStop
+from flatcell.perception import measure_flat_area
 from flatcell.policies import Policy
-from flatcell.vision.background import BackgroundModel, segment_on
+from flatcell.vision.background import BackgroundModel
 from flatcell.vision.segment import NoFabricError, segment
 from sim import library
 from sim.appearance import CLEAN, Appearance, draw
@@ -161,9 +162,9 @@ class SimCell(Cell):
             mujoco.mj_resetData(self.model, self.data)
             self.home()
             self.settle(0.1, 0.1)
-            try:
-                self._full_area_px = segment_on(self.render(), self.background).area_px
-            except NoFabricError:
+            try:  # as `flatcell perception flat-area` measures a real cell's
+                self._full_area_px = measure_flat_area(self.render(), background=self.background)
+            except (NoFabricError, ValueError):
                 self._full_area_px = self._clean_full_area_px
 
     def true_mask(self) -> np.ndarray:
