@@ -17,7 +17,7 @@ import numpy as np
 from flatcell.cell import SUCCESS_COVERAGE, Action, Observation
 from flatcell.config import default
 from flatcell.perception import Perception, PerceptionSettings, perceive, segment_image
-from flatcell.policies import Policy
+from flatcell.policies import ORACLE, ORACLE_VERSION, Policy
 from flatcell.vision.candidates import CandidateSet
 from sim.cell import SimCell
 
@@ -33,8 +33,8 @@ class OracleChoice:
 
 
 class Oracle:
-    name = "oracle"
-    version = "1"
+    name = ORACLE
+    version = ORACLE_VERSION
 
     def __init__(self, cell: SimCell, *, top_k: int = 4,
                  spacing_px: int = default("candidate_spacing_px"),

@@ -32,7 +32,7 @@ from flatcell.learning.rl_data import (
     with_anchors,
 )
 from flatcell.learning.train import TrainConfig, checkpoint_blob, load_checkpoint
-from flatcell.policies.registry import learned_policy, register_trained
+from flatcell.policies.registry import checkpoint_file, learned_policy, register_trained
 from worker.context import JobContext
 
 
@@ -61,7 +61,7 @@ def run_rl(ctx: JobContext, job: Job, p: RLParams) -> dict:
         parent = learned_policy(s, p.parent)
         if parent is None:
             raise InvalidInput(f"unknown parent policy {p.parent!r}")
-        parent_ckpt = ctx.store.path(parent.checkpoint)
+        parent_ckpt = checkpoint_file(ctx.store, parent)
         blob = checkpoint_blob(parent_ckpt, name=p.parent)
         pn, an, train_cfg, _ = load_checkpoint(blob)
         critic = load_critic(blob)

@@ -37,11 +37,23 @@ POLICIES = {
 }
 
 ORACLE = "oracle"  # made by a cell with OracleAccess (the simulated one), not by make_policy
+ORACLE_VERSION = "1"  # sim.oracle.Oracle's; the core cannot import the simulator to ask it
 BUILTIN = (*sorted(POLICIES), ORACLE)  # every policy name a job may ask for, but learned ones
 
-def make_policy(name: str, **kwargs: Any) -> Policy:
+
+def _policy_class(name: str) -> type[Policy]:
     try:
         module, _, cls = POLICIES[name].partition(":")
     except KeyError:
         raise ValueError(f"unknown policy {name!r}; choose from {sorted(POLICIES)}") from None
-    return getattr(importlib.import_module(module), cls)(**kwargs)
+    policy_class: type[Policy] = getattr(importlib.import_module(module), cls)
+    return policy_class
+
+
+def builtin_version(name: str) -> str:
+    """The version a built-in policy names itself (what its trials and steps record)."""
+    return ORACLE_VERSION if name == ORACLE else _policy_class(name).version
+
+
+def make_policy(name: str, **kwargs: Any) -> Policy:
+    return _policy_class(name)(**kwargs)

@@ -10,16 +10,15 @@ from backend.api.params import NamePath
 from backend.api.schemas import ListOf, MetricPoint, PolicyPublic
 from flatcell.db.models import PolicyVersion, TrainingMetric
 from flatcell.errors import InvalidInput, NotFound
-from flatcell.policies import BUILTIN
+from flatcell.policies import BUILTIN, builtin_version
 from flatcell.policies.registry import learned_policy
 
 router = APIRouter(prefix="/policies", tags=["policies"])
-BUILTIN_VERSIONS = {"random": "1", "wrinkle": "1", "oracle": "1"}
 
 
 @router.get("", response_model=ListOf[PolicyPublic])
 def list_policies(session: ReadSession, _: JobClient) -> object:
-    out = [PolicyPublic(name=n, version=BUILTIN_VERSIONS.get(n, "1"), kind="builtin")
+    out = [PolicyPublic(name=n, version=builtin_version(n), kind="builtin")
            for n in sorted(BUILTIN)]
     for row in session.scalars(select(PolicyVersion).order_by(PolicyVersion.id)):
         out.append(PolicyPublic(name=row.policy_name, version=str(row.version), kind="learned",
