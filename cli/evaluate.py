@@ -20,7 +20,9 @@ def evaluate(
     seed_list: Annotated[str, typer.Option(help="a stored seed list (`flatcell seeds list`)")],
     fabrics: Annotated[str, typer.Option(help="comma-separated fabric types I–IV")]
     = default(P, "fabrics"),
-    tier: Annotated[str, typer.Option(help="buckles or corner")] = default(P, "tier"),
+    tier: Annotated[str, typer.Option(help="buckles, corner or crumpled")] = default(P, "tier"),
+    shape: Annotated[str, typer.Option(
+        help="the cut piece: square, rectangle, circle or shirt-front")] = default(P, "shape"),
     seeds: Annotated[int | None, typer.Option(help="use only the first N seeds")]
     = default(P, "seeds"),
     max_ops: Annotated[int, typer.Option(help="operations per trial at most")]
@@ -31,18 +33,23 @@ def evaluate(
     perception: Annotated[str, typer.Option(
         help="auto (the background model when the cell has one) or white-on-black")]
     = default(P, "perception"),
+    do_no_harm: Annotated[bool, typer.Option(
+        help="stop a trial that keeps making the cloth worse (off: the paper's protocol)")]
+    = default(P, "do_no_harm"),
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
 ) -> None:
     """The paper's evaluation here and now: an `evaluate` job run in this process (no viewer),
     its Table 2 rows stored as a worker stores them, then printed."""
-    params = {"policies": split(policies), "fabrics": split(fabrics), "tier": tier,
+    params = {"policies": split(policies), "fabrics": split(fabrics), "tier": tier, "shape": shape,
               "seed_list": seed_list, "seeds": seeds, "max_ops": max_ops,
-              "appearance": appearance, "perception": perception}
+              "appearance": appearance, "perception": perception, "do_no_harm": do_no_harm}
     ran = run_job_here("evaluate", params)
     stored, result = ran.params, ran.result or {}
     out = {"job_id": ran.job_id, "seed_list": stored["seed_list"], "tier": stored["tier"],
+           "shape": stored["shape"],
            "max_ops": stored["max_ops"], "appearance": stored["appearance"],
-           "perception": stored["perception"], "rows": result.get("rows", [])}
+           "perception": stored["perception"], "do_no_harm": stored["do_no_harm"],
+           "rows": result.get("rows", [])}
     if as_json:
         sys.stdout.write(json.dumps(out) + "\n")
         return
@@ -51,7 +58,7 @@ def evaluate(
     from flatcell.evaluation import TEXT_COLUMNS, Figures
 
     table = Table(title=f"job {ran.job_id}: seed list {escape(out['seed_list'])}, "
-                        f"{out['tier']}, at most {out['max_ops']} operations",
+                        f"{out['tier']}, {out['shape']}, at most {out['max_ops']} operations",
                   caption="success rates: final (95% coverage) and after one operation")
     table.add_column("policy", no_wrap=True)
     table.add_column("fabric", no_wrap=True)

@@ -17,7 +17,9 @@ sim_app = typer.Typer(help="The simulated cell.", no_args_is_help=True)
 def sim_demo(
     seed: int = 0,
     fabric: Annotated[str, typer.Option(help="fabric type I–IV")] = "I",
-    tier: Annotated[str, typer.Option(help="buckles or corner")] = "buckles",
+    tier: Annotated[str, typer.Option(help="buckles, corner or crumpled")] = "buckles",
+    shape: Annotated[str, typer.Option(
+        help="the cut piece: square, rectangle, circle or shirt-front")] = "square",
     policy: Annotated[str, typer.Option(help="oracle or random")] = "oracle",
     out: Annotated[Path, typer.Option(help="where the PNGs go")] = Path("data/demo"),
     overview: Annotated[bool, typer.Option(help="also render the whole cell in 3D")] = False,
@@ -35,7 +37,7 @@ def sim_demo(
         fail(f"unknown policy {policy!r}; use oracle or random")
     try:
         cell = SimCell(fabric)
-        obs = cell.reset(seed, fabric, tier)
+        obs = cell.reset(seed, fabric, tier, shape=shape)
     except ValueError as exc:
         fail(str(exc))
     seen = perceive(obs.image, full_area_px=cell.full_area_px)
@@ -47,7 +49,7 @@ def sim_demo(
         action = Action.from_array(np.concatenate([c.left[rng.integers(len(c.left))],
                                                    c.right[rng.integers(len(c.right))]]))
     out.mkdir(parents=True, exist_ok=True)
-    stem = f"seed{seed}-{fabric}-{tier}-{policy}"
+    stem = f"seed{seed}-{fabric}-{tier}{'' if shape == 'square' else '-' + shape}-{policy}"
     if overview:  # the whole cell, both pads over their points, before the press
         state = cell.save_state()
         cell.hover(action)
@@ -64,7 +66,7 @@ def sim_demo(
         cv2.imwrite(str(out / f"{stem}-{name}.png"), cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR))
     cell.close()
     typer.echo(json.dumps({
-        "seed": seed, "fabric": fabric, "tier": tier, "policy": policy,
+        "seed": seed, "fabric": fabric, "tier": tier, "shape": shape, "policy": policy,
         "left_px": action.left, "right_px": action.right, "stop": outcome.stop_reason,
         "travel_m": round(outcome.travel_m, 4), "peak_force_n": round(outcome.peak_force_n, 3),
         "coverage_before": round(seen.coverage, 4), "coverage_after": round(cov_after, 4),

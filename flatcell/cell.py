@@ -1,6 +1,6 @@
 """The cell contract: what every simulated or real dual-arm cell is, and what only some can do.
 
-Every cell: ``reset(seed, fabric, tier, appearance) → Observation`` (a start: the simulator
+Every cell: ``reset(seed, fabric, tier, appearance, shape) → Observation`` (a start: the simulator
 makes a seeded one, a real cell waits for the operator's cloth), ``observe() → Observation``
 (the top image, its calibration, the flat cloth's area and the empty table's model when one
 was captured), ``execute(action) → Outcome`` (one press-and-pull).
@@ -106,9 +106,11 @@ class Cell(ABC):
 
     @abstractmethod
     def reset(self, seed: int, fabric: str = "I", tier: str = "buckles",
-              appearance: str = "clean") -> Observation:
+              appearance: str = "clean", shape: str = "square") -> Observation:
         """A start. ``appearance`` names a set of sim/appearance.py (the picture varied with
-        the seed); a cell whose picture cannot be varied accepts only "clean"."""
+        the seed); a cell whose picture cannot be varied accepts only "clean". ``shape``
+        names the cut piece (sim/shapes.py): the simulator makes it, a real cell's operator
+        lays it."""
 
     @abstractmethod
     def observe(self) -> Observation: ...

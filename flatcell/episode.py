@@ -7,11 +7,16 @@ cell's snapshot after the step); what consumes them decides where they go: the w
 Step rows, benches and reinforcement learning keep them in memory. An operation that could not
 be carried out (unreachable, off the table) counts, and the policy tries again from the same
 state; an unstable one ends the trial as failed.
+
+Do no harm (beyond the paper, ``DoNoHarm``): a trial that keeps making the cloth worse is
+stopped, as is one whose policy will not act because it expects every pair to lose coverage
+(``NoSafeAction``); it ends ``stopped``, with the reason in words (``refusal``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
@@ -32,7 +37,7 @@ from flatcell.cell import (
 )
 from flatcell.errors import InvalidInput
 from flatcell.perception import Perception, PerceptionSettings, perceive
-from flatcell.policies import Policy
+from flatcell.policies import NoSafeAction, Policy
 
 
 @dataclass(frozen=True)
@@ -72,6 +77,32 @@ class Seeing:
 See = Callable[[Observation, Perception | None], Perception]
 
 
+@dataclass(frozen=True)
+class DoNoHarm:
+    """When a trial is stopped for making the cloth worse: after ``losses_in_a_row``
+    operations that each lost more than ``loss`` coverage, or one that left it more than
+    ``below_start`` under the trial's first picture."""
+
+    losses_in_a_row: int = 2
+    loss: float = 0.02
+    below_start: float = 0.10
+
+    def verdict(self, start: float, coverages: list[float]) -> str | None:
+        """Why to stop, given the coverage after each operation so far (None: go on)."""
+        if not coverages:
+            return None
+        now = coverages[-1]
+        if now < start - self.below_start:
+            return (f"stopped: coverage {now:.2f} is more than {self.below_start:.2f} under "
+                    f"the start's {start:.2f}")
+        n = self.losses_in_a_row
+        path = [start, *coverages][-(n + 1):]
+        if len(path) == n + 1 and all(b < a - self.loss for a, b in itertools.pairwise(path)):
+            return (f"stopped: {n} operations in a row lost coverage "
+                    f"({' → '.join(f'{c:.2f}' for c in path)})")
+        return None
+
+
 def _nothing(*_: object) -> None:
     return None
 
@@ -84,23 +115,26 @@ class Episode:
                  max_ops: int = 10, see: See = Seeing(),
                  sigma_px: float = 0.0, fault: tuple[int | None, str] = (None, "nan"),
                  record_fps: float | None = None, check: Callable[[], None] = _nothing,
-                 on_decision: Callable[[int, Observation, Perception, Action], None] = _nothing
-                 ) -> None:
+                 on_decision: Callable[[int, Observation, Perception, Action], None] = _nothing,
+                 harm: DoNoHarm | None = None) -> None:
         fault_step, self.fault_kind = fault
         if fault_step is not None and not isinstance(cell, FaultDrills):
             raise InvalidInput(f"the {cell.kind} cell has no fault drills")
         self.cell, self.policy, self.see = cell, policy, see
         self.seed, self.trial_index, self.max_ops = seed, trial_index, max_ops
         self.sigma_px, self.fault_step, self.record_fps = sigma_px, fault_step, record_fps
-        self.check, self.on_decision = check, on_decision
-        self.status = "running"  # then done, failed (the cell became unstable) or refused
-        self.refusal: str | None = None  # why the picture could not be trusted (refused)
+        self.check, self.on_decision, self.harm = check, on_decision, harm
+        # then done, failed (the cell became unstable), refused (the picture was not trusted)
+        # or stopped (do no harm)
+        self.status = "running"
+        self.refusal: str | None = None  # why it was refused or stopped, in words
 
     def run(self, obs: Observation, *, start: int = 0) -> Iterator[Transition]:
         """Transitions from step ``start`` on, beginning at ``obs``; ``status`` says how it
         ended once the iterator is exhausted."""
         cell = self.cell
         seen = self.see(obs, None)
+        first, after_each = seen.coverage, []  # a resumed trial judges harm from its resume
         for k in range(start, self.max_ops):
             # Never act on a picture that cannot be trusted, nor take its coverage for done.
             if seen.refusal is not None:
@@ -110,7 +144,11 @@ class Episode:
                 break
             self.check()
             rng = np.random.default_rng([self.seed, self.trial_index, k])
-            action = self.policy.act(seen, rng)
+            try:
+                action = self.policy.act(seen, rng)
+            except NoSafeAction as exc:
+                self.status, self.refusal = "stopped", f"stopped: {exc}"
+                return
             noise = None
             if self.sigma_px > 0:
                 noise = rng.normal(0.0, self.sigma_px, size=4)
@@ -143,6 +181,12 @@ class Episode:
                 return
             if after is not None and after_seen is not None:
                 obs, seen = after, after_seen
+                after_each.append(seen.coverage)
+                why = None if self.harm is None or seen.coverage >= SUCCESS_COVERAGE \
+                    else self.harm.verdict(first, after_each)
+                if why is not None and seen.refusal is None:
+                    self.status, self.refusal = "stopped", why
+                    return
         if seen.refusal is not None:  # the last picture, too, is not taken for a result
             self.status, self.refusal = "refused", seen.refusal
             return

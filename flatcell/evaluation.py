@@ -39,6 +39,8 @@ class StoredRow(Protocol):
     @property
     def tier(self) -> str: ...
     @property
+    def shape(self) -> str: ...
+    @property
     def created_at(self) -> dt.datetime: ...
 
 
@@ -53,13 +55,15 @@ class Tally:
     m2_operations: float = 0.0  # sum of squared deviations from the mean
     min_operations: int | None = None
     max_operations: int | None = None
+    worst_coverage_change: float | None = None  # the least final − initial coverage
 
     @classmethod
-    def of_trial(cls, *, success: bool, operations: int) -> Tally:
+    def of_trial(cls, *, success: bool, operations: int,
+                 coverage_change: float | None = None) -> Tally:
         return cls(trials=1, successes=int(success),
                    one_op_successes=int(success and operations == 1),
                    mean_operations=float(operations), min_operations=operations,
-                   max_operations=operations)
+                   max_operations=operations, worst_coverage_change=coverage_change)
 
     @classmethod
     def of_row(cls, row: object) -> Tally:
@@ -73,7 +77,8 @@ class Tally:
                    one_op_successes=round(f.one_op_success_rate * n),
                    mean_operations=float(f.mean_operations),
                    m2_operations=n * float(f.std_operations) ** 2,
-                   min_operations=f.min_operations, max_operations=f.max_operations)
+                   min_operations=f.min_operations, max_operations=f.max_operations,
+                   worst_coverage_change=f.worst_coverage_change)
 
     def __add__(self, other: Tally) -> Tally:
         if not other.trials:
@@ -89,7 +94,13 @@ class Tally:
             m2_operations=(self.m2_operations + other.m2_operations
                            + delta * delta * self.trials * other.trials / n),
             min_operations=min(self.min_operations, other.min_operations),  # type: ignore[type-var]
-            max_operations=max(self.max_operations, other.max_operations))  # type: ignore[type-var]
+            max_operations=max(self.max_operations, other.max_operations),  # type: ignore[type-var]
+            worst_coverage_change=_least(self.worst_coverage_change,
+                                         other.worst_coverage_change))
+
+
+def _least(a: float | None, b: float | None) -> float | None:
+    return b if a is None else a if b is None else min(a, b)
 
 
 def tally(parts: Iterable[Tally]) -> Tally:
@@ -111,6 +122,9 @@ class Figures(BaseModel):
     std_operations: float = Field(description="population standard deviation over the trials")
     min_operations: int
     max_operations: int
+    worst_coverage_change: float | None = Field(None, description=(
+        "the least final − initial coverage over the trials: below 0, a trial left the cloth "
+        "worse than it found it (None: not recorded)"))
 
     @classmethod
     def of_tally(cls, t: Tally) -> Figures:
@@ -119,7 +133,8 @@ class Figures(BaseModel):
                    one_op_success_rate=t.one_op_successes / n if n else 0.0,
                    mean_operations=t.mean_operations if n else 0.0,
                    std_operations=math.sqrt(max(t.m2_operations, 0.0) / n) if n else 0.0,
-                   min_operations=t.min_operations or 0, max_operations=t.max_operations or 0)
+                   min_operations=t.min_operations or 0, max_operations=t.max_operations or 0,
+                   worst_coverage_change=t.worst_coverage_change)
 
     @classmethod
     def of(cls, row: object) -> Figures:
@@ -128,23 +143,28 @@ class Figures(BaseModel):
             return row
         return cls.model_validate(row, from_attributes=True)
 
-    def as_dict(self) -> dict[str, float | int]:
+    def as_dict(self) -> dict[str, float | int | None]:
         return {name: getattr(self, name) for name in FIGURES}
 
-    def reported(self) -> dict[str, float | int]:
+    def reported(self) -> dict[str, float | int | None]:
         """As an evaluate job's result gives them: the operations' mean and std to 3 places."""
+        worst = self.worst_coverage_change
         return {**self.as_dict(), "mean_operations": round(self.mean_operations, 3),
-                "std_operations": round(self.std_operations, 3)}
+                "std_operations": round(self.std_operations, 3),
+                "worst_coverage_change": None if worst is None else round(worst, 3)}
 
     def cells(self) -> tuple[str, ...]:
         """As a text table shows them, under `TEXT_COLUMNS`."""
         return (str(self.trials), f"{self.final_success_rate:.0%}",
                 f"{self.one_op_success_rate:.0%}", f"{self.mean_operations:.2f}",
-                f"{self.std_operations:.2f}", f"{self.min_operations}–{self.max_operations}")
+                f"{self.std_operations:.2f}", f"{self.min_operations}–{self.max_operations}",
+                "–" if self.worst_coverage_change is None
+                else f"{self.worst_coverage_change:+.2f}")
 
 
 FIGURES: tuple[str, ...] = tuple(Figures.model_fields)
-TEXT_COLUMNS = ("trials", "final", "one-op", "ops mean", "sd", "range")  # Figures.cells
+TEXT_COLUMNS = ("trials", "final", "one-op", "ops mean", "sd", "range",
+                "worst Δcov")  # Figures.cells
 
 
 def pool(parts: Iterable[Tally]) -> Figures:
@@ -152,17 +172,21 @@ def pool(parts: Iterable[Tally]) -> Figures:
     return Figures.of_tally(tally(parts))
 
 
-def trial_figures(trials: Iterable[tuple[bool, int]]) -> Figures:
-    """Table 2 figures of (success, operations) per trial (the worker's evaluate job)."""
-    return pool(Tally.of_trial(success=bool(s), operations=int(o)) for s, o in trials)
+def trial_figures(trials: Iterable[tuple[bool, int] | tuple[bool, int, float | None]]
+                  ) -> Figures:
+    """Table 2 figures of (success, operations[, final − initial coverage]) per trial (the
+    worker's evaluate job)."""
+    return pool(Tally.of_trial(success=bool(t[0]), operations=int(t[1]),
+                               coverage_change=t[2] if len(t) > 2 else None)
+                for t in trials)
 
 
 def latest(rows: Iterable[StoredRow]) -> list[StoredRow]:
-    """The newest row of each (policy, fabric, tier): a later evaluation replaces an earlier
-    one (newest by time, a tie by the later job)."""
-    out: dict[tuple[str, str, str], StoredRow] = {}
+    """The newest row of each (policy, fabric, tier, shape): a later evaluation replaces an
+    earlier one (newest by time, a tie by the later job)."""
+    out: dict[tuple[str, str, str, str], StoredRow] = {}
     for r in rows:
-        key = (r.policy, r.fabric, r.tier)
+        key = (r.policy, r.fabric, r.tier, r.shape)
         old = out.get(key)
         if old is None or (r.created_at, r.job_id) > (old.created_at, old.job_id):
             out[key] = r

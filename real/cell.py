@@ -36,8 +36,8 @@ class Camera(Protocol):
 
 
 class Operator(Protocol):
-    def lay(self, seed: int, fabric: str, tier: str) -> None:
-        """Lay the trial's cloth on the table and return once it lies there."""
+    def lay(self, seed: int, fabric: str, tier: str, shape: str = "square") -> None:
+        """Lay the trial's cloth (that piece) on the table and return once it lies there."""
 
 
 class OperatorLink:
@@ -52,8 +52,9 @@ class OperatorLink:
         self.address = (host, int(port))
         self.timeout_s = timeout_s
 
-    def lay(self, seed: int, fabric: str, tier: str) -> None:
-        ask = json.dumps({"lay": {"seed": seed, "fabric": fabric, "tier": tier}}) + "\n"
+    def lay(self, seed: int, fabric: str, tier: str, shape: str = "square") -> None:
+        ask = json.dumps({"lay": {"seed": seed, "fabric": fabric, "tier": tier,
+                                  "shape": shape}}) + "\n"
         try:
             with socket.create_connection(self.address, timeout=self.timeout_s) as conn, \
                     conn.makefile("rwb") as f:
@@ -96,16 +97,17 @@ class RealCell(Cell):
         return self._full_area_px
 
     def reset(self, seed: int, fabric: str = "I", tier: str = "buckles",
-              appearance: str = "clean") -> Observation:
+              appearance: str = "clean", shape: str = "square") -> Observation:
         """The arms out of view, then what the camera sees: the operator's cloth (laid when
-        asked, with an operator link; else whatever lies there)."""
+        asked, with an operator link; else whatever lies there). Its flat area is the one
+        measured for the piece in use (`flatcell perception flat-area`)."""
         if appearance != "clean":
             raise InvalidInput(f"a real cell shows what its camera sees: appearance "
                                f"{appearance!r} needs the simulated cell")
         self.arms.clear()  # a new trial: a stop or a fault of the last one is over
         self.arms.go_home()
         if self.operator is not None:
-            self.operator.lay(seed, fabric, tier)
+            self.operator.lay(seed, fabric, tier, shape)
         return self.observe()
 
     def stop(self, reason: str) -> None:

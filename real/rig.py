@@ -12,9 +12,9 @@ own wire protocol and all of them driven by one MuJoCo twin.
 - the Basler camera through pylon's own emulator, served the twin's top-camera renders
   (real/basler_emulator.py): a frame after every settle and every laid cloth;
 - an operator: a line of JSON on a TCP port, ``{"lay": {"seed": 5, "fabric": "I", "tier":
-  "buckles"}}``, lays that seeded cloth on the table and answers ``{"ok": true}`` once its
-  frame is written (what a person does between trials; the real cell's reset asks for it when
-  FLATCELL_REAL_OPERATOR names the port).
+  "buckles", "shape": "square"}}``, lays that seeded cloth on the table and answers
+  ``{"ok": true}`` once its frame is written (what a person does between trials; the real
+  cell's reset asks for it when FLATCELL_REAL_OPERATOR names the port).
 
 What the twin adds that no wire carries: the pads' grip (the simulator ties the cloth to a pad
 that presses it with ``GRIP_FORCE_N`` or comes down to ``GRIP_HEIGHT_M`` above the table, and
@@ -256,8 +256,9 @@ class Twin:
             self._streamed = False
             self._shoot()
 
-    def _lay(self, seed: int, fabric: str = "I", tier: str = "buckles") -> None:
-        self.cell.reset(int(seed), str(fabric), str(tier))
+    def _lay(self, seed: int, fabric: str = "I", tier: str = "buckles",
+             shape: str = "square") -> None:
+        self.cell.reset(int(seed), str(fabric), str(tier), shape=str(shape))
         for side in SIDES:
             self._gripped[side] = None
             self._pose(side, self.q[side])
@@ -334,7 +335,8 @@ class Operator:
                     lay = ask["lay"]
                     self.twin.request("lay", seed=int(lay["seed"]),
                                       fabric=str(lay.get("fabric", "I")),
-                                      tier=str(lay.get("tier", "buckles")))
+                                      tier=str(lay.get("tier", "buckles")),
+                                      shape=str(lay.get("shape", "square")))
                     answer: dict[str, Any] = {"ok": True}
                 except Exception as exc:  # noqa: BLE001 - told to the asker, in words
                     answer = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}

@@ -29,6 +29,7 @@ from flatcell.vision.background import BackgroundModel
 from flatcell.vision.segment import NoFabricError, segment
 from sim import library
 from sim.appearance import CLEAN, Appearance, draw
+from sim.crumple import crumple
 from sim.dual_arm import SimDualArm
 from sim.fabrics import CLOTH_SIDE_M, fabric as get_fabric
 from sim.index import SceneIndex
@@ -41,8 +42,9 @@ from sim.scene import (
     SceneConfig,
     build_mjcf,
 )
+from sim.shapes import SHAPES, piece
 from sim.stability import check_stable
-from sim.states import TIERS, deformed_grid
+from sim.states import COVERAGE_WINDOW, TIERS, deformed_grid
 
 __all__ = ["OperationConfig", "SimCell"]
 
@@ -87,6 +89,7 @@ class SimCell(Cell):
         self.background: BackgroundModel | None = None
         self._textured = False
         self._frame = 0
+        self.shape = "square"  # the cut piece (sim/shapes.py); reset changes it
         self._load(fabric)
         self.arms = SimDualArm(self, grip_vertices=operation.grip_vertices,
                                fly=operation.simulate_approach,
@@ -98,10 +101,12 @@ class SimCell(Cell):
         self._measure()
 
     # ---- model -------------------------------------------------------------------------
-    def _load(self, code: str) -> None:
+    def _load(self, code: str, shape: str | None = None) -> None:
         self.fabric = get_fabric(code)
+        self.shape = self.shape if shape is None else shape
         self.model = mujoco.MjModel.from_xml_string(
-            build_mjcf(self.fabric, self.scene_config, textured=self._textured))
+            build_mjcf(self.fabric, self.scene_config, textured=self._textured,
+                       shape=self.shape))
         self.data = mujoco.MjData(self.model)
         self.index = SceneIndex.of(self.model)
         cam = self.model.camera("top").id
@@ -122,9 +127,11 @@ class SimCell(Cell):
 
     def _measure(self) -> None:
         """A_full, measured as every observation is: render the flat cloth and segment it (or
-        from the camera's ground sampling distance without a renderer)."""
+        from the camera's ground sampling distance without a renderer). Each cut piece has its
+        own."""
         gsd = self._calibration.metres_per_pixel_at_table()
-        self._full_area_px = int(round((CLOTH_SIDE_M / gsd) ** 2))
+        area_m2 = CLOTH_SIDE_M**2 if self.shape == "square" else piece(self.shape).area_m2
+        self._full_area_px = int(round(area_m2 / gsd**2))
         self._model_ready = True
         if self._render:
             mujoco.mj_resetData(self.model, self.data)
@@ -232,13 +239,14 @@ class SimCell(Cell):
         """The integration state and the arms' joints (the IK's warm start), as .npz bytes."""
         buf = io.BytesIO()
         qs: dict[str, Any] = {f"q_{side}": self.arms.q[side] for side in SIDES}
-        np.savez(buf, state=self.save_state(), fabric=self.fabric.code, **qs)
+        np.savez(buf, state=self.save_state(), fabric=self.fabric.code, shape=self.shape, **qs)
         return buf.getvalue()
 
     def restore(self, snapshot: bytes) -> None:
         with np.load(io.BytesIO(snapshot)) as z:
-            if str(z["fabric"]) != self.fabric.code:
-                self._load(str(z["fabric"]))
+            shape = str(z["shape"]) if "shape" in z else "square"  # snapshots before shapes
+            if str(z["fabric"]) != self.fabric.code or shape != self.shape:
+                self._load(str(z["fabric"]), shape)
             self.restore_state(z["state"])
             for side in SIDES:
                 self.arms.q[side] = z[f"q_{side}"].copy()
@@ -317,21 +325,27 @@ class SimCell(Cell):
 
     # ---- Cell --------------------------------------------------------------------------
     def reset(self, seed: int, fabric: str = "I", tier: str = "buckles",
-              appearance: Appearance | str = CLEAN) -> Observation:
+              appearance: Appearance | str = CLEAN, shape: str = "square") -> Observation:
         """A seeded deformed start. With a state library the settled state is loaded, not
         regenerated: the seed still decides which state, and the two are bit-identical.
-        ``appearance`` (default: the clean picture) changes the picture, never the state."""
+        ``appearance`` (default: the clean picture) changes the picture, never the state;
+        ``shape`` is the cut piece (sim/shapes.py)."""
         if tier not in TIERS:
             raise ValueError(f"unknown tier {tier!r}; choose from {TIERS}")
+        if shape not in SHAPES:
+            raise ValueError(f"unknown shape {shape!r}; choose from {SHAPES}")
         self.safety.clear()  # a new trial: a stop or a fault of the last one is over
-        if fabric != self.fabric.code:
-            self._load(fabric)
+        if fabric != self.fabric.code or shape != self.shape:
+            self._load(fabric, shape)
+            if self.appearance.textured:  # the new piece's flat area, through the table's model
+                self.set_appearance(self.appearance)
         if isinstance(appearance, str):  # a set's name: its draw for this seed
             appearance = draw(appearance, seed)
         if appearance != self.appearance:
             self.set_appearance(appearance)
         path = (None if self.library is None else
-                library.library_path(self.library, self.fabric, tier, seed, self.scene_config))
+                library.library_path(self.library, self.fabric, tier, seed, self.scene_config,
+                                     self.shape))
         state = None if path is None else library.load(path)
         if state is not None:
             self.restore_state(state)
@@ -344,17 +358,24 @@ class SimCell(Cell):
 
     def _generate(self, seed: int, tier: str) -> None:
         rng = np.random.default_rng([seed, TIERS.index(tier)])
+        half = piece(self.shape).half_extent_m
+        low, high = COVERAGE_WINDOW[tier]
         for _attempt in range(20):
             mujoco.mj_resetData(self.model, self.data)
             self._release_grips()
             self.home()
-            self._set_cloth(deformed_grid(self.rest_xy, rng, tier))
+            self._set_cloth(deformed_grid(self.rest_xy, rng, tier, half))
             mujoco.mj_forward(self.model, self.data)
             try:
                 self.settle(rng.uniform(0.3, 1.5), 1.5)
+                if tier == "crumpled":
+                    crumple(self, rng)
+                    self._release_grips()
+                    self.home()
+                    self.settle(0.5, 2.0)
             except CellUnstable:
                 continue
-            if 0.60 <= self.geometric_coverage() <= 0.92:
+            if low <= self.geometric_coverage() <= high:
                 self._unstable = None
                 self.data.time = 0.0
                 return

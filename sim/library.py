@@ -15,18 +15,20 @@ from sim.scene import SceneConfig
 from sim.states import STATES_VERSION
 
 
-def library_key(fabric: Fabric, tier: str, scene: SceneConfig) -> str:
+def library_key(fabric: Fabric, tier: str, scene: SceneConfig, shape: str = "square") -> str:
     """Everything that changes a settled state: the start generator's version, the fabric's
     parameters, the tier, the scene's model settings and the MuJoCo that settled it (another
     MuJoCo may settle the same start elsewhere). The digest covers every field, so a changed
     parameter is a new folder, not a stale state under the old name."""
     digest = hashlib.sha256(repr((sorted(asdict(fabric).items()),
                                   sorted(asdict(scene).items()))).encode()).hexdigest()[:12]
-    return f"{STATES_VERSION}-{fabric.code}-{tier}-mj{mujoco.__version__}-{digest}"
+    piece = "" if shape == "square" else f"-{shape}"  # the square's folders keep their names
+    return f"{STATES_VERSION}-{fabric.code}-{tier}{piece}-mj{mujoco.__version__}-{digest}"
 
 
-def library_path(root: Path, fabric: Fabric, tier: str, seed: int, scene: SceneConfig) -> Path:
-    return root / library_key(fabric, tier, scene) / f"{seed}.npz"
+def library_path(root: Path, fabric: Fabric, tier: str, seed: int, scene: SceneConfig,
+                 shape: str = "square") -> Path:
+    return root / library_key(fabric, tier, scene, shape) / f"{seed}.npz"
 
 
 def load(path: Path) -> np.ndarray | None:

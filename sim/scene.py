@@ -10,10 +10,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from flatcell.config import default
 from sim.appearance import FABRIC_TEX_PX, TABLE_TEX_PX
 from sim.arms import ARMS, arm_mocap_bodies
 from sim.fabrics import CLOTH_SIDE_M, Fabric
+from sim.shapes import SPACING_M, piece
 
 STIFF = 'solref="0.004 1" solimp="0.9999 0.9999 0.001"'
 # The pad is soft resin (Elastic 50A): a softer contact than the table's, which also keeps the
@@ -37,14 +40,36 @@ class SceneConfig:
     selfcollide: str = "auto"
 
 
+def cloth_flexcomp(fabric: Fabric, config: SceneConfig, shape: str) -> tuple[str, int]:
+    """The flexcomp's shape attributes (sim/shapes.py) and its vertex count. The square is
+    the paper's grid of ``config.grid``² vertices; the rectangle a grid at the same spacing;
+    other pieces are given point by point (a ``direct`` flexcomp)."""
+    if shape == "square":
+        n = config.grid
+        spacing = CLOTH_SIDE_M / (n - 1)
+        return (f'type="grid" dim="2" count="{n} {n} 1" '
+                f'spacing="{spacing} {spacing} {spacing}" mass="{fabric.mass_kg}"'), n * n
+    cut = piece(shape)
+    mass = fabric.area_density_kg_m2 * cut.area_m2
+    if cut.grid is not None:
+        nx, ny = cut.grid
+        return (f'type="grid" dim="2" count="{nx} {ny} 1" '
+                f'spacing="{SPACING_M} {SPACING_M} {SPACING_M}" mass="{mass}"'), nx * ny
+    fmt = lambda a: " ".join(f"{v:.6g}" for v in np.ravel(a))  # noqa: E731
+    xyz = np.column_stack([cut.points, np.zeros(cut.nvert)])
+    assert cut.triangles is not None
+    return (f'type="direct" dim="2" point="{fmt(xyz)}" element="{fmt(cut.triangles)}" '
+            f'texcoord="{fmt(cut.texcoords())}" mass="{mass}"'), cut.nvert
+
+
 def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig(), *, assets: str = "",
-               props: str = "", textured: bool = False) -> str:
+               props: str = "", textured: bool = False, shape: str = "square") -> str:
     """The cell's MJCF. `assets` and `props` (extra <asset> children and worldbody geoms, e.g.
     a calibration board, sim/charuco.py) are empty by default: the cell's scene is unchanged.
     ``textured``: the table and the cloth take their colour from textures that an appearance
-    fills (sim/appearance.py); without it the scene is the paper's, colours in the geoms."""
-    n = config.grid
-    spacing = CLOTH_SIDE_M / (n - 1)
+    fills (sim/appearance.py); without it the scene is the paper's, colours in the geoms.
+    ``shape``: the cut piece (sim/shapes.py); the square is the paper's."""
+    cloth_shape, nvert = cloth_flexcomp(fabric, config, shape)
     size = config.image_size
     pads = "".join(
         f'<body name="{side}_pad" mocap="true" pos="{x} 0 0.3">'
@@ -57,7 +82,7 @@ def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig(), *, assets: s
     grips = "".join(
         f'<connect name="grip_{side}_{i}" body1="{side}_pad" body2="cloth_{i}" anchor="0 0 0" '
         f'active="false" {STIFF}/>'
-        for side in ARMS for i in range(n * n)
+        for side in ARMS for i in range(nvert)
     )
     frame = "".join(
         f'<geom type="box" size="{sx} {sy} {sz}" pos="{px} {py} {pz}" rgba="0.35 0.35 0.38 1" '
@@ -97,9 +122,8 @@ def build_mjcf(fabric: Fabric, config: SceneConfig = SceneConfig(), *, assets: s
     {frame}
     {"".join(arm_mocap_bodies(side, group=GROUP_ROBOT) for side in ARMS)}
     {pads}{props}
-    <flexcomp name="cloth" type="grid" dim="2" count="{n} {n} 1"
-              spacing="{spacing} {spacing} {spacing}" mass="{fabric.mass_kg}" radius="0.002"
-              pos="0 0 0.003" {cloth_look} group="{GROUP_CLOTH}">
+    <flexcomp name="cloth" {cloth_shape} radius="0.002" pos="0 0 0.003" {cloth_look}
+              group="{GROUP_CLOTH}">
       <contact selfcollide="{config.selfcollide}" condim="3" friction="0.9 0.005 0.0001" {STIFF}/>
       <elasticity young="{fabric.sim_young_pa}" poisson="0.3" thickness="{fabric.sim_thickness_m}"
                   elastic2d="both" damping="{config.cloth_damping}"/>

@@ -5,7 +5,9 @@ Tier ``buckles`` (the default, after the reference notes' generator): one or two
 centres within ±12 cm of the compressed cloth's middle, each band's compression tapering by up
 to ±50% along its ridge, arc length preserved, bands never overlapping; then a rotation of ±30°
 and a shift of ±3 cm. Tier ``corner`` adds a folded corner on top: the vertices past a chord
-near one corner are mirrored over it and laid on the cloth a vertex diameter above.
+near one corner are mirrored over it and laid on the cloth a vertex diameter above. Tier
+``crumpled`` (beyond the paper) is made by the cell: the buckles, then a push across them and a
+corner folded over by the pads (sim/crumple.py).
 """
 
 from __future__ import annotations
@@ -14,7 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-TIERS = ("buckles", "corner")
+TIERS = ("buckles", "corner", "crumpled")
+# A start's coverage must lie in its tier's window, else the generator draws again.
+COVERAGE_WINDOW = {"buckles": (0.60, 0.92), "corner": (0.60, 0.92), "crumpled": (0.40, 0.85)}
 STATES_VERSION = "s1"  # bump when the generator changes: stored state libraries are keyed by it
 VERTEX_RADIUS_M = 0.002
 HALF_SIDE_M = 0.175
@@ -65,21 +69,22 @@ def buckle(s0: float, bands: list[Band], ridge: float) -> tuple[float, float]:
     return s0 - before + 0.5 * total, 0.0
 
 
-def _fits(bands: list[Band]) -> bool:
-    """Every band's arc lies inside the cloth at both taper extremes, with bands apart."""
+def _fits(bands: list[Band], half: float = HALF_SIDE_M) -> bool:
+    """Every band's arc lies inside the cloth (``half`` either side of its middle) at both
+    taper extremes, with bands apart."""
     for ridge in (-1.0, 1.0):
         comps = [b.compression * (1.0 + b.taper * ridge) for b in bands]
         total, before = sum(comps), 0.0
         for b, c in zip(bands, comps, strict=True):
             start = b.centre - 0.5 * b.chord - 0.5 * total + before
-            if start < -HALF_SIDE_M + 0.02 or start + b.chord + c > HALF_SIDE_M - 0.02:
+            if start < -half + 0.02 or start + b.chord + c > half - 0.02:
                 return False
             before += c
     return len(bands) == 1 or (bands[1].centre - bands[0].centre
                                > 0.5 * (bands[0].chord + bands[1].chord) + 0.02)
 
 
-def sample_bands(rng: np.random.Generator) -> list[Band]:
+def sample_bands(rng: np.random.Generator, half: float = HALF_SIDE_M) -> list[Band]:
     """One or two non-overlapping bands sharing 8–14 cm of compression."""
     count = int(rng.integers(1, 3))
     total = rng.uniform(0.08, 0.14)
@@ -90,20 +95,24 @@ def sample_bands(rng: np.random.Generator) -> list[Band]:
                       compression=float(total * sh), taper=float(rng.uniform(-0.5, 0.5)))
                  for c, sh in zip(np.sort(rng.uniform(-0.12, 0.12, size=count)), shares,
                                   strict=True)]
-        if _fits(bands):
+        if _fits(bands, half):
             return bands
     return [Band(centre=0.0, chord=0.045, compression=total, taper=0.0)]
 
 
-def deformed_grid(rest_xy: np.ndarray, rng: np.random.Generator, tier: str) -> np.ndarray:
-    """(N, 2) rest positions of the square grid → (N, 3) deformed positions above the table."""
+def deformed_grid(rest_xy: np.ndarray, rng: np.random.Generator, tier: str,
+                  half_extent: float = HALF_SIDE_M) -> np.ndarray:
+    """(N, 2) rest positions of the piece → (N, 3) deformed positions above the table.
+    ``half_extent``: how far bands may reach from the middle (sim/shapes.py's
+    ``Piece.half_extent_m``; the square's half side). Tier ``crumpled`` starts as ``buckles``
+    here; the cell then pushes and folds it (sim/crumple.py)."""
     if tier not in TIERS:
         raise ValueError(f"unknown tier {tier!r}; choose from {TIERS}")
     axis = rng.uniform(-np.pi / 2, np.pi / 2)
     c, s = np.cos(axis), np.sin(axis)
     rot = np.array([[c, -s], [s, c]])
     local = rest_xy @ rot  # column 0 along the axis, column 1 along the ridges
-    bands = sample_bands(rng)
+    bands = sample_bands(rng, half_extent)
     half_ridge = np.abs(local[:, 1]).max()
     mapped = np.array([buckle(float(a), bands, float(t / half_ridge)) for a, t in local])
     xy = np.column_stack([mapped[:, 0], local[:, 1]]) @ rot.T
@@ -118,15 +127,18 @@ def deformed_grid(rest_xy: np.ndarray, rng: np.random.Generator, tier: str) -> n
 
 def fold_corner(xy: np.ndarray, z: np.ndarray, rest_xy: np.ndarray,
                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Fold one corner over along a chord 6–10 cm from it, onto the top of the cloth."""
+    """Fold one corner over along a chord 6–10 cm from it, onto the top of the cloth (a
+    piece's "corner": its farthest point along one of the four diagonals)."""
     sx, sy = ((-1, -1), (1, -1), (1, 1), (-1, 1))[int(rng.integers(4))]
     normal_rest = np.array([sx, sy]) / np.sqrt(2)
     depth = rng.uniform(0.06, 0.10)
-    flap = rest_xy @ normal_rest > (2 * HALF_SIDE_M - depth) / np.sqrt(2)
+    along = rest_xy @ normal_rest
+    chord = float(along.max()) - depth / np.sqrt(2)
+    flap = along > chord
     if not flap.any():
         return xy, z
     # The fold line in the deformed cloth: through the flap's hinge vertices, normal to it.
-    hinge = (rest_xy @ normal_rest > (2 * HALF_SIDE_M - depth) / np.sqrt(2) - 0.03) & ~flap
+    hinge = (along > chord - 0.03) & ~flap
     normal = normal_rest
     line = float((xy[hinge] @ normal).mean()) if hinge.any() else float((xy @ normal).max())
     out_xy = xy.copy()

@@ -15,7 +15,7 @@ from sqlalchemy.exc import IntegrityError
 
 from flatcell.cell import SUCCESS_COVERAGE, Action, Observation, Snapshots
 from flatcell.db.models import Step, StepBranch, Trial, utcnow
-from flatcell.episode import Episode, Seeing, Transition
+from flatcell.episode import DoNoHarm, Episode, Seeing, Transition
 from flatcell.images import encode_png
 from flatcell.perception import Perception, PerceptionSettings
 from flatcell.policies import Policy
@@ -32,6 +32,7 @@ class TrialSpec:
     tier: str
     seed: int
     max_ops: int
+    shape: str = "square"  # the cut piece (sim/shapes.py)
     sigma_px: float = 0.0  # exploration noise on each coordinate (collect)
     fault_step: int | None = None  # fault drill before this step
     fault_kind: str = "nan"
@@ -40,6 +41,7 @@ class TrialSpec:
     branch_top: int = 0  # of the branches, the learned policy's next candidate pairs
     appearance: str = "clean"  # a set of sim/appearance.py, drawn with the seed
     perception: str = "auto"  # or white-on-black: never the cell's background model
+    do_no_harm: bool = False  # stop a trial that keeps losing coverage (flatcell.episode)
 
 
 def policy_for(ctx: JobContext, name: str) -> Policy:
@@ -114,10 +116,11 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
     cell = ctx.cell()
     policy = ctx.policy(spec.policy)
     if last is None:
-        obs = cell.reset(spec.seed, spec.fabric, spec.tier, spec.appearance)
+        obs = cell.reset(spec.seed, spec.fabric, spec.tier, spec.appearance, spec.shape)
     else:
-        if spec.appearance != "clean":  # the trial's picture (and its background) first
-            cell.reset(spec.seed, spec.fabric, spec.tier, spec.appearance)
+        if spec.appearance != "clean" or spec.shape != "square":
+            # the trial's piece and picture (and its background) first
+            cell.reset(spec.seed, spec.fabric, spec.tier, spec.appearance, spec.shape)
         if isinstance(cell, Snapshots) and state is not None:
             cell.restore(state)
         obs = cell.observe()  # a cell without snapshots: as the camera sees it now
@@ -127,8 +130,8 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
         with ctx.db.session(write=True) as s:
             trial = Trial(job_id=job_id, index=spec.index, policy=policy.name,
                           policy_version=policy.version, fabric=spec.fabric, tier=spec.tier,
-                          seed=spec.seed, initial_coverage=first.coverage, status="running",
-                          appearance=obs.info.get("appearance"))
+                          shape=spec.shape, seed=spec.seed, initial_coverage=first.coverage,
+                          status="running", appearance=obs.info.get("appearance"))
             s.add(trial)
 
     trial_id = trial.id  # the number the dashboard, the API and replays give the trial
@@ -160,7 +163,8 @@ def run_trial(ctx: JobContext, job_id: int, spec: TrialSpec) -> Trial:
     episode = Episode(cell, policy, seed=spec.seed, trial_index=spec.index, max_ops=spec.max_ops,
                       see=see_first, sigma_px=spec.sigma_px,
                       fault=(spec.fault_step, spec.fault_kind),
-                      record_fps=ctx.settings.replay_fps, check=ctx.check, on_decision=decided)
+                      record_fps=ctx.settings.replay_fps, check=ctx.check, on_decision=decided,
+                      harm=DoNoHarm() if spec.do_no_harm else None)
     images = StepImages(ctx.store)
     for t in episode.run(obs, start=start):
         if t.next_seen is not None:

@@ -40,9 +40,10 @@ def run_generate(ctx: JobContext, job: Job, p: GenerateParams, *, label: bool = 
     for i in range(job.progress_done, p.count):
         ctx.between()
         seed = p.seed_start + i
-        obs = cell.reset(seed, p.fabric, p.tier, p.appearance)
+        obs = cell.reset(seed, p.fabric, p.tier, p.appearance, p.shape)
         choice = oracle.oracle.choose(obs) if oracle is not None else None  # type: ignore[attr-defined]
-        name = f"sim-{p.fabric}-{p.tier}-{seed}"
+        piece = "" if p.shape == "square" else f"-{p.shape}"
+        name = f"sim-{p.fabric}-{p.tier}{piece}-{seed}"
         # Analysed and encoded once, its PNG stored once, all before the write lock.
         prepared = prepare_render(obs.image, ctx.settings, name=name,
                                   full_area_px=obs.full_area_px, background=obs.background,
@@ -54,6 +55,7 @@ def run_generate(ctx: JobContext, job: Job, p: GenerateParams, *, label: bool = 
             added += created
             if image.sim_seed is None:  # its start, to execute labels from (worker/labels.py)
                 image.sim_seed, image.sim_fabric, image.sim_tier = seed, p.fabric, p.tier
+                image.sim_shape = p.shape
             if choice is not None:
                 had = s.scalar(select(func.count(Annotation.id)).where(
                     Annotation.image_id == image.id, Annotation.source == AnnotationSource.oracle,
@@ -97,8 +99,9 @@ def _summary(trials: list[Trial]) -> dict:
 
 def _episode_spec(p: EpisodeParams, i: int, **kw: Any) -> TrialSpec:
     """Trial ``i`` of a flatten or collect job."""
-    return TrialSpec(index=i, policy=p.policy, fabric=p.fabric, tier=p.tier,
-                     seed=p.seed_start + i, max_ops=p.max_ops, appearance=p.appearance, **kw)
+    return TrialSpec(index=i, policy=p.policy, fabric=p.fabric, tier=p.tier, shape=p.shape,
+                     seed=p.seed_start + i, max_ops=p.max_ops, appearance=p.appearance,
+                     do_no_harm=p.do_no_harm, **kw)
 
 
 def _flatten_specs(p: FlattenParams) -> list[TrialSpec]:
@@ -125,8 +128,9 @@ def evaluation_seeds(session: Session, p: EvaluateParams) -> list[int]:
 
 def _evaluate_specs(p: EvaluateParams, seeds: list[int]) -> list[TrialSpec]:
     return [TrialSpec(index=(pi * len(p.fabrics) + fi) * len(seeds) + si, policy=policy,
-                      fabric=fabric, tier=p.tier, seed=seed, max_ops=p.max_ops,
-                      appearance=p.appearance, perception=p.perception)
+                      fabric=fabric, tier=p.tier, shape=p.shape, seed=seed, max_ops=p.max_ops,
+                      appearance=p.appearance, perception=p.perception,
+                      do_no_harm=p.do_no_harm)
             for pi, policy in enumerate(p.policies)
             for fi, fabric in enumerate(p.fabrics)
             for si, seed in enumerate(seeds)]
@@ -145,13 +149,18 @@ def run_collect(ctx: JobContext, job: Job, p: CollectParams) -> dict:
     return _collect_result(p, _trial_loop(ctx, job, _collect_specs(p)))
 
 
+def _change(t: Trial) -> float | None:
+    """What the trial did to the cloth: final − initial coverage (None: no final picture)."""
+    return None if t.final_coverage is None else t.final_coverage - t.initial_coverage
+
+
 def evaluation_rows(session: Session, job: Job, p: EvaluateParams, trials: list[Trial]) -> dict:
     """One Table 2 row per policy × fabric of a finished evaluate job, stored once."""
     rows = []
     for policy in p.policies:
         for fabric in p.fabrics:
             group = [t for t in trials if t.policy == policy and t.fabric == fabric]
-            figures = trial_figures((bool(t.success), t.operations) for t in group)
+            figures = trial_figures((bool(t.success), t.operations, _change(t)) for t in group)
             version = group[0].policy_version
             existing = session.scalar(select(EvaluationRow).where(
                 EvaluationRow.job_id == job.id, EvaluationRow.policy == policy,
@@ -159,7 +168,8 @@ def evaluation_rows(session: Session, job: Job, p: EvaluateParams, trials: list[
             if existing is None:
                 session.add(EvaluationRow(
                     job_id=job.id, policy=policy, policy_version=version, fabric=fabric,
-                    tier=p.tier, seed_list=p.seed_list, max_ops=p.max_ops, **figures.as_dict()))
+                    tier=p.tier, shape=p.shape, seed_list=p.seed_list, max_ops=p.max_ops,
+                    **figures.as_dict()))
             rows.append({"policy": policy, "policy_version": version, "fabric": fabric,
                          **figures.reported()})
     return {"rows": rows}

@@ -55,7 +55,7 @@ def run_execute_label(ctx: JobContext, job: Job, p: ExecuteLabelParams) -> dict:
             raise InvalidInput(f"image {image.id} has no simulated start to execute from")
         # the picture the demonstrator labelled: its appearance set, drawn with its seed
         start = (image.sim_seed, image.sim_fabric, image.sim_tier,
-                 (image.appearance or {}).get("set", "clean"))
+                 (image.appearance or {}).get("set", "clean"), image.sim_shape or "square")
         left, right = (s.get(Candidate, ann.left_candidate_id),
                        s.get(Candidate, ann.right_candidate_id))
         assert left is not None and right is not None

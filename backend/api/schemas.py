@@ -324,6 +324,7 @@ class TrialPublic(ORM):
     policy_version: str
     fabric: str
     tier: str
+    shape: str = Field("square", description="the cut piece (docs/starts.md)")
     seed: int
     status: str
     success: bool | None
@@ -333,7 +334,8 @@ class TrialPublic(ORM):
     appearance: dict | None = Field(None, description=(
         "how the simulated camera's picture looked (docs/perception.md); null: clean"))
     refusal: str | None = Field(None, description=(
-        "status refused: why perception would not act on the picture"))
+        "status refused: why perception would not act on the picture; status stopped: why "
+        "the trial was stopped to do no harm (docs/starts.md)"))
 
 
 class TrialWithSteps(TrialPublic):
@@ -346,6 +348,7 @@ class _EvaluationKey(ORM):
     policy_version: str
     fabric: str
     tier: str
+    shape: str = Field("square", description="the cut piece (docs/starts.md)")
     seed_list: str
 
 
@@ -358,8 +361,8 @@ class EvaluationFigures(Figures):
     """Table 2 figures of the trials of one or more stored rows, pooled over trials."""
 
     model_config = ConfigDict(from_attributes=True)
-    rows: int = Field(description="stored evaluation rows pooled: the latest of each fabric and "
-                                  "tier that passed the filters")
+    rows: int = Field(description="stored evaluation rows pooled: the latest of each fabric, "
+                                  "tier and shape that passed the filters")
 
 
 class Table2Row(EvaluationFigures):
@@ -386,6 +389,7 @@ class EvaluationFilters(BaseModel):
     policy: list[str]
     fabric: list[str]
     tier: list[str]
+    shape: list[str]
     stored_rows: int
 
 

@@ -141,6 +141,7 @@ class Image(Base):
     sim_seed: Mapped[int | None] = mapped_column(Integer)
     sim_fabric: Mapped[str | None] = mapped_column(String(4))
     sim_tier: Mapped[str | None] = mapped_column(String(16))
+    sim_shape: Mapped[str | None] = mapped_column(String(16))  # None: the square (before 0014)
     # How the picture looked (sim/appearance.py; None: the clean picture or a camera's), the
     # fabric mask's outline ([[x, y], ...] polygons) and why perception would not act on it.
     appearance: Mapped[dict | None] = mapped_column(JSON)
@@ -343,6 +344,7 @@ class Trial(Base):
     policy_version: Mapped[str] = mapped_column(String(32))
     fabric: Mapped[str] = mapped_column(String(4))
     tier: Mapped[str] = mapped_column(String(16))
+    shape: Mapped[str] = mapped_column(String(16), default="square", server_default="square")
     seed: Mapped[int] = mapped_column(Integer)
     # running, done, failed (the cell became unstable), refused (the picture was not trusted)
     status: Mapped[str] = mapped_column(String(16), default="running")
@@ -436,6 +438,7 @@ class EvaluationRow(Base):
     policy_version: Mapped[str] = mapped_column(String(32))
     fabric: Mapped[str] = mapped_column(String(4))
     tier: Mapped[str] = mapped_column(String(16))
+    shape: Mapped[str] = mapped_column(String(16), default="square", server_default="square")
     seed_list: Mapped[str] = mapped_column(String(64))
     trials: Mapped[int] = mapped_column(Integer)
     final_success_rate: Mapped[float] = mapped_column(Float)
@@ -444,6 +447,8 @@ class EvaluationRow(Base):
     std_operations: Mapped[float] = mapped_column(Float)
     min_operations: Mapped[int] = mapped_column(Integer)
     max_operations: Mapped[int] = mapped_column(Integer)
+    # The least final − initial coverage of its trials (None: rows stored before 0014).
+    worst_coverage_change: Mapped[float | None] = mapped_column(Float)
     max_ops: Mapped[int] = mapped_column(Integer)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
 

@@ -27,7 +27,15 @@ from flatcell.fields import INT32_MAX, Text
 from flatcell.seedlists import SEED_LIMIT
 
 FabricCode = Literal["I", "II", "III", "IV"]
-Tier = Literal["buckles", "corner"]
+# The simulator's starts (sim/states.py TIERS) and cut pieces (sim/shapes.py SHAPES); the core
+# cannot import the simulator, tests/flatcell/jobs/test_params.py holds the two lists equal.
+Tier = Literal["buckles", "corner", "crumpled"]
+Shape = Literal["square", "rectangle", "circle", "shirt-front"]
+DO_NO_HARM_HELP = ("stop a trial that keeps making the cloth worse: two operations in a row "
+                   "each losing over 2 points of coverage, or 10 points under its start "
+                   "(docs/starts.md)")
+SHAPE_HELP = ("the cut piece: square (the paper's 350 mm), rectangle (2:1), circle or "
+              "shirt-front (a shirt's left front panel); docs/starts.md")
 Source = Literal["human", "oracle"]
 
 
@@ -87,7 +95,9 @@ LEARNED_OPTIONS: dict[str, tuple[str, ...]] = {"decision": ("an", "pn", "critic"
                                                "snap": ("true", "false"),
                                                "avoid_repeats": ("true", "false"),
                                                "tta": ("true", "false"),
-                                               "top_k": tuple(str(k) for k in range(1, 65))}
+                                               "top_k": tuple(str(k) for k in range(1, 65)),
+                                               "pairs": ("sides", "any"),
+                                               "guard": ("true", "false")}
 
 
 class LearnedOptions(TypedDict, total=False):
@@ -98,6 +108,8 @@ class LearnedOptions(TypedDict, total=False):
     avoid_repeats: bool
     tta: bool
     top_k: int
+    pairs: Literal["sides", "any"]
+    guard: bool
 
 
 def parse_learned(name: str) -> tuple[str, LearnedOptions]:
@@ -112,8 +124,8 @@ def parse_learned(name: str) -> tuple[str, LearnedOptions]:
         if value not in LEARNED_OPTIONS[key]:
             allowed = "1 to 64" if key == "top_k" else list(LEARNED_OPTIONS[key])
             raise ValueError(f"{key}={value!r} in {name!r}: choose from {allowed}")
-        options[key] = value if key == "decision" else int(value) if key == "top_k" \
-            else value == "true"
+        options[key] = value if key in ("decision", "pairs") else int(value) \
+            if key == "top_k" else value == "true"
     return base, cast(LearnedOptions, options)  # keys and values checked above
 
 
@@ -149,6 +161,7 @@ class GenerateParams(JobParams):
     count: int = Field(ge=1, le=100_000)
     fabric: FabricCode = "I"
     tier: Tier = "buckles"
+    shape: Shape = Field("square", description=SHAPE_HELP)
     seed_start: SeedStart = 0
     appearance: AppearanceSet = Field("clean", description=(
         "how the renders look (docs/perception.md): clean (white on black) or varied; the "
@@ -180,12 +193,14 @@ class EpisodeParams(JobParams):
     trials: int = Field(ge=1, le=10_000)
     fabric: FabricCode = "I"
     tier: Tier = "buckles"
+    shape: Shape = Field("square", description=SHAPE_HELP)
     max_ops: int = Field(10, ge=1, le=100)
     seed_start: SeedStart = 0
     fault: Fault | None = None
     appearance: AppearanceSet = Field("clean", description=(
         "how the simulated camera's picture looks, drawn per trial from its seed "
         "(docs/perception.md)"))
+    do_no_harm: bool = Field(False, description=DO_NO_HARM_HELP)
 
     @model_validator(mode="after")
     def _seeds(self) -> EpisodeParams:
@@ -210,6 +225,8 @@ class EpisodeParams(JobParams):
 
 class FlattenParams(EpisodeParams):
     """Run a policy on `trials` seeded starts, each to 95% coverage or `max_ops` operations."""
+
+    do_no_harm: bool = Field(True, description=DO_NO_HARM_HELP)  # a cell at work: on
 
 
 class CollectParams(EpisodeParams):
@@ -255,6 +272,7 @@ class EvaluateParams(JobParams):
     fabrics: list[FabricCode] = Field(default_factory=lambda: list[FabricCode](["I"]),
                                       min_length=1)
     tier: Tier = "buckles"
+    shape: Shape = Field("square", description=SHAPE_HELP)
     seed_list: Annotated[Text, Field(min_length=1, max_length=64)] = "table2"
     seeds: int | None = Field(None, ge=1, le=10_000, description="use only the first N seeds")
     max_ops: int = Field(10, ge=1, le=100)
@@ -264,6 +282,8 @@ class EvaluateParams(JobParams):
     perception: Literal["auto", "white-on-black"] = Field("auto", description=(
         "auto: against the cell's background model when it has one; white-on-black: the "
         "paper's pipeline always (the old pipeline, for comparison)"))
+    do_no_harm: bool = Field(False, description=DO_NO_HARM_HELP + " (off: the paper's "
+                             "protocol, every trial to 95% or max_ops)")
 
     @field_validator("policies")
     @classmethod

@@ -18,6 +18,11 @@ from flatcell.cell import Action
 from flatcell.perception import Perception
 
 
+class NoSafeAction(Exception):
+    """The policy will not act: every pair it considered is expected to make the cloth worse
+    (do no harm). The episode ends the trial as ``stopped`` with this message."""
+
+
 class Policy(ABC):
     name: str
     version: str

@@ -19,6 +19,17 @@ near a failed one. A deterministic policy otherwise repeats a failed pull until 
 
 ``tta``: the networks see the image and its three flips in one batch; the maps and actions are
 flipped back and averaged (a steadier decision for about twice the time).
+
+Beyond the paper, ``pairs``: ``sides`` (the paper's: the left arm's point left of the centre
+line, the right arm's right of it) or ``any``: two grid points anywhere on the fabric (the
+centre band included), at least three grid spacings apart, the arms assigned without crossing
+(the left arm takes the point further left in the image; the cell refuses a point an arm cannot
+reach). The paper's future work, to be compared, not a replacement until it wins.
+
+Beyond the paper, ``guard`` (do no harm; policies with a critic): a pair whose pessimistic Q
+is below ``GUARD_Q`` (the critic expects it to lose coverage) is not executed; the critic's
+best pair among four times as many is taken instead, and when none is expected to keep the
+cloth, the policy raises ``NoSafeAction`` and the episode stops the trial.
 """
 
 from __future__ import annotations
@@ -37,10 +48,13 @@ from flatcell.learning.crop import Crop
 from flatcell.learning.data import crop_for, flip_images, flip_points, preprocess
 from flatcell.learning.train import checkpoint_blob, load_checkpoint
 from flatcell.perception import Perception
-from flatcell.policies import Policy
-from flatcell.vision.candidates import nearest
+from flatcell.policies import NoSafeAction, Policy
+from flatcell.vision.candidates import grid_candidates, nearest
 
 Decision = Literal["an", "pn", "critic"]
+Pairs = Literal["sides", "any"]
+GUARD_Q = -0.05  # a pessimistic Q (normalised reward) below this: expected to lose coverage
+ANY_MIN_SPACINGS = 3  # two points anywhere: at least this many grid spacings apart
 TTA_FLIPS = (torch.tensor([False, True, False, True]), torch.tensor([False, False, True, True]))
 
 
@@ -56,7 +70,8 @@ class LearnedPolicy(Policy):
     def __init__(self, checkpoint: Path, *, name: str = "learned", version: str = "0",
                  decision: Decision | None = None, snap: bool | None = None,
                  avoid_repeats: bool | None = None, tta: bool | None = None,
-                 top_k: int | None = None, min_gain: float = 0.005,
+                 top_k: int | None = None, pairs: Pairs | None = None,
+                 guard: bool | None = None, min_gain: float = 0.005,
                  repeat_px: float = 12.0, device: str = "cpu") -> None:
         """Options left as None take the checkpoint's own (a shipped policy's), else the
         paper's decision (AN, snapped) with repeats avoided."""
@@ -73,9 +88,13 @@ class LearnedPolicy(Policy):
         self.tta = own.get("tta", False) if tta is None else tta
         self.top_k = own.get("top_k", 8) if top_k is None else top_k
         self.critic = load_critic(blob, device)
-        if self.decision == "critic" and self.critic is None:
-            raise ValueError(f"{name} has no critic (only RL policies do): decision=critic "
-                             f"needs one")
+        self.pairs: Pairs = own.get("pairs", "sides") if pairs is None else pairs
+        self.guard = own.get("guard", False) if guard is None else guard
+        for wants, what in ((self.decision == "critic", "decision=critic"),
+                            (self.guard, "guard=true")):
+            if wants and self.critic is None:
+                raise ValueError(f"{name} has no critic (only RL policies do): {what} "
+                                 f"needs one")
         self.min_gain = min_gain
         self.repeat_px = repeat_px
         # Module.to takes memory_format; torch's overloads do not list it.
@@ -135,14 +154,56 @@ class LearnedPolicy(Policy):
         return nearest(points, centre)
 
     def _pn_pair(self, seen: Perception, pred: Prediction) -> np.ndarray:
+        if self.pairs == "any":
+            best = self._top_any(seen, pred, 1, skip_failed=False)
+            if best:
+                return best[0]
         c = seen.candidates
         mid = float(pred.crop.to_net(np.array([c.center_x, 0.0]))[0])
         return np.concatenate([self._pn_point(pred, c.left, mid, True),
                                self._pn_point(pred, c.right, mid, False)]).astype(float)
 
+    def _anywhere(self, seen: Perception) -> np.ndarray:
+        """Every grid point on the fabric, the centre band's too (``pairs=any``)."""
+        c = seen.candidates
+        return grid_candidates(seen.segmentation.mask, c.center_x,
+                               spacing_px=c.spacing_px or 12, band_px=0).all
+
+    @staticmethod
+    def _arms_for(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Two points as [x_l, y_l, x_r, y_r], the arms not crossing: the left arm takes the
+        point further left in the image."""
+        a, b = (p, q) if (p[0], p[1]) <= (q[0], q[1]) else (q, p)
+        return np.concatenate([a, b]).astype(float)
+
+    def _top_any(self, seen: Perception, pred: Prediction, k: int, *,
+                 skip_failed: bool = True) -> list[np.ndarray]:
+        """The k pairs anywhere of highest PN-map value (both points' sum), best first."""
+        pts = self._anywhere(seen)
+        if len(pts) < 2:
+            return []
+        s = self._pn_scores(pred, pts)
+        far = np.linalg.norm(pts[:, None] - pts[None], axis=2) \
+            >= ANY_MIN_SPACINGS * (seen.candidates.spacing_px or 12)
+        valid = np.triu(far, 1)
+        total = np.where(valid, s[:, None] + s[None, :], -np.inf)
+        out: list[np.ndarray] = []
+        for flat in np.argsort(-total, axis=None):
+            i, j = np.unravel_index(flat, total.shape)
+            if not valid[i, j]:
+                break
+            a = self._arms_for(pts[i], pts[j])
+            if not (skip_failed and self._is_failed(a)):
+                out.append(a)
+                if len(out) == k:
+                    break
+        return out
+
     def _top_pairs(self, seen: Perception, pred: Prediction, k: int) -> list[np.ndarray]:
         """The k candidate pairs of highest PN-map value (both points' sum), best first, none
         near a failed pair."""
+        if self.pairs == "any":
+            return self._top_any(seen, pred, k)
         c = seen.candidates
         sl, sr = self._pn_scores(pred, c.left), self._pn_scores(pred, c.right)
         out: list[np.ndarray] = []
@@ -159,17 +220,32 @@ class LearnedPolicy(Policy):
     def critic_choice(self, seen: Perception, pred: Prediction) -> tuple[np.ndarray, np.ndarray,
                                                                           list[np.ndarray]]:
         """The critic's pick among the AN's pair, the PN-map pair and the top-k pairs: (pair,
-        each candidate's pessimistic Q, the candidates)."""
-        assert self.critic is not None and pred.state is not None
+        each candidate's pessimistic Q, the candidates). With ``guard``, a best Q that expects
+        a loss widens the search to four times as many pairs, then raises NoSafeAction."""
         pairs = [self._snapped(seen, pred), self._pn_pair(seen, pred)]
         pairs = [p for p in pairs if not self._is_failed(p)] + self._top_pairs(seen, pred,
                                                                               self.top_k)
         if not pairs:  # every pair has failed: the AN's, as the paper would
             pairs = [self._snapped(seen, pred)]
-        units = np.stack([pred.crop.to_unit(p.reshape(2, 2)).ravel() for p in pairs])
-        q = self.critic.rank_actions(*pred.state, torch.from_numpy(units).float().to(
-            self.device)).cpu().numpy()
+        q = self.q_values(pred, pairs)
+        if self.guard and q.max() < GUARD_Q:
+            wider = [p for p in self._top_pairs(seen, pred, 4 * self.top_k)
+                     if not any(np.array_equal(p, o) for o in pairs)]
+            if wider:
+                pairs, q = pairs + wider, np.concatenate([q, self.q_values(pred, wider)])
+            if q.max() < GUARD_Q:
+                raise NoSafeAction(
+                    f"the critic expects each of {len(pairs)} pairs to lose coverage (best "
+                    f"Q {q.max():+.3f}, the guard's limit {GUARD_Q:+.2f}): not acting")
         return pairs[int(np.argmax(q))], q, pairs
+
+    @torch.inference_mode()
+    def q_values(self, pred: Prediction, pairs: list[np.ndarray]) -> np.ndarray:
+        """The critic's pessimistic Q of each pair ([x_l, y_l, x_r, y_r] source px)."""
+        assert self.critic is not None and pred.state is not None
+        units = np.stack([pred.crop.to_unit(p.reshape(2, 2)).ravel() for p in pairs])
+        return self.critic.rank_actions(*pred.state, torch.from_numpy(units).float().to(
+            self.device)).cpu().numpy()
 
     def candidate_pairs(self, seen: Perception, k: int) -> list[np.ndarray]:
         """The pairs the critic's decision chooses among, the AN's and the PN map's first, then
@@ -185,6 +261,9 @@ class LearnedPolicy(Policy):
     def _snapped(self, seen: Perception, pred: Prediction) -> np.ndarray:
         assert pred.action_px is not None
         a = pred.action_px.copy()
+        if self.pairs == "any":
+            pts = self._anywhere(seen)
+            return self._arms_for(nearest(pts, a[:2]), nearest(pts, a[2:]))
         c = seen.candidates
         for side, points in ((slice(0, 2), c.left), (slice(2, 4), c.right)):
             a[side] = nearest(points, a[side])
@@ -197,6 +276,8 @@ class LearnedPolicy(Policy):
         if self.decision == "critic":
             return self.critic_choice(seen, pred)[0]
         assert pred.action_px is not None
+        if self.pairs == "any":
+            return self._snapped(seen, pred)
         a = pred.action_px.copy()
         mask = seen.segmentation.mask
         for side, points in ((slice(0, 2), c.left), (slice(2, 4), c.right)):
@@ -215,15 +296,17 @@ class LearnedPolicy(Policy):
         return best[0] if best else None
 
     def act(self, seen: Perception, rng: np.random.Generator) -> Action:
-        pred = self.predict(seen, action=self.decision != "pn")
+        pred = self.predict(seen, action=self.decision != "pn" or self.guard)
         self.last_map = pred.crop.to_source_map(pred.pn_map, seen.segmentation.mask.shape)
         if self.avoid_repeats and self._last is not None \
                 and seen.coverage - self._last[1] < self.min_gain:
             self._failed.append(self._last[0])  # before deciding: the critic skips failed pairs
         a = self._decide(seen, pred)
+        if self.avoid_repeats and self._is_failed(a):
+            alternative = self._next_best(seen, pred)
+            a = a if alternative is None else alternative  # None: every pair has failed
+        if self.guard and self.q_values(pred, [a])[0] < GUARD_Q:
+            a = self.critic_choice(seen, pred)[0]  # or NoSafeAction: nothing is safe
         if self.avoid_repeats:
-            if self._is_failed(a):
-                alternative = self._next_best(seen, pred)
-                a = a if alternative is None else alternative  # None: every pair has failed
             self._last = (a, seen.coverage)
         return Action.from_array(a)

@@ -12,6 +12,7 @@ class CandidateSet:
     left: np.ndarray  # (N, 2) int (x, y), the left arm's points
     right: np.ndarray  # (M, 2) int (x, y), the right arm's points
     center_x: float  # the vertical line through the mask centroid
+    spacing_px: int = 0  # the grid's (0: not known)
 
     @property
     def all(self) -> np.ndarray:
@@ -37,7 +38,8 @@ def grid_candidates(
     left = xs < center_x - half
     right = xs > center_x + half
     as_points = lambda sel: np.stack([xs[sel], ys[sel]], axis=1).astype(np.int32)  # noqa: E731
-    return CandidateSet(left=as_points(left), right=as_points(right), center_x=center_x)
+    return CandidateSet(left=as_points(left), right=as_points(right), center_x=center_x,
+                        spacing_px=spacing_px)
 
 
 def nearest(points: np.ndarray, goal: np.ndarray) -> np.ndarray:

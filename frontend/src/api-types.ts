@@ -417,7 +417,7 @@ export interface paths {
         };
         /**
          * Filters
-         * @description The policies, fabrics and tiers of the stored rows, for the tables' filters.
+         * @description The policies, fabrics, tiers and shapes of the stored rows, for the tables' filters.
          */
         get: operations["filters_api_evaluations_filters_get"];
         put?: never;
@@ -438,7 +438,7 @@ export interface paths {
         /**
          * Table2
          * @description The paper's Table 2: one row per policy, by name. The latest stored row of each
-         *     (policy, fabric, tier) that passes the filters counts (a later evaluation replaces an
+         *     (policy, fabric, tier, shape) that passes the filters counts (a later evaluation replaces an
          *     earlier one); a policy's rows are pooled over their trials: rates are shares of all the
          *     trials, the operations' mean and population standard deviation are those of all the
          *     trials, min and max over all of them.
@@ -1155,7 +1155,7 @@ export interface components {
             one_op_success_rate: number;
             /**
              * Rows
-             * @description stored evaluation rows pooled: the latest of each fabric and tier that passed the filters
+             * @description stored evaluation rows pooled: the latest of each fabric, tier and shape that passed the filters
              */
             rows: number;
             /**
@@ -1165,6 +1165,11 @@ export interface components {
             std_operations: number;
             /** Trials */
             trials: number;
+            /**
+             * Worst Coverage Change
+             * @description the least final − initial coverage over the trials: below 0, a trial left the cloth worse than it found it (None: not recorded)
+             */
+            worst_coverage_change?: number | null;
         };
         /**
          * EvaluationFilters
@@ -1175,6 +1180,8 @@ export interface components {
             fabric: string[];
             /** Policy */
             policy: string[];
+            /** Shape */
+            shape: string[];
             /** Stored Rows */
             stored_rows: number;
             /** Tier */
@@ -1207,6 +1214,12 @@ export interface components {
             /** Seed List */
             seed_list: string;
             /**
+             * Shape
+             * @description the cut piece (docs/starts.md)
+             * @default square
+             */
+            shape: string;
+            /**
              * Std Operations
              * @description population standard deviation over the trials
              */
@@ -1215,6 +1228,11 @@ export interface components {
             tier: string;
             /** Trials */
             trials: number;
+            /**
+             * Worst Coverage Change
+             * @description the least final − initial coverage over the trials: below 0, a trial left the cloth worse than it found it (None: not recorded)
+             */
+            worst_coverage_change?: number | null;
         };
         /**
          * ExecutionPublic
@@ -1970,7 +1988,7 @@ export interface components {
             policy: string;
             /**
              * Rows
-             * @description stored evaluation rows pooled: the latest of each fabric and tier that passed the filters
+             * @description stored evaluation rows pooled: the latest of each fabric, tier and shape that passed the filters
              */
             rows: number;
             /**
@@ -1980,6 +1998,11 @@ export interface components {
             std_operations: number;
             /** Trials */
             trials: number;
+            /**
+             * Worst Coverage Change
+             * @description the least final − initial coverage over the trials: below 0, a trial left the cloth worse than it found it (None: not recorded)
+             */
+            worst_coverage_change?: number | null;
         };
         /**
          * Task
@@ -2023,11 +2046,17 @@ export interface components {
             policy_version: string;
             /**
              * Refusal
-             * @description status refused: why perception would not act on the picture
+             * @description status refused: why perception would not act on the picture; status stopped: why the trial was stopped to do no harm (docs/starts.md)
              */
             refusal?: string | null;
             /** Seed */
             seed: number;
+            /**
+             * Shape
+             * @description the cut piece (docs/starts.md)
+             * @default square
+             */
+            shape: string;
             /** Status */
             status: string;
             /** Success */
@@ -2064,11 +2093,17 @@ export interface components {
             policy_version: string;
             /**
              * Refusal
-             * @description status refused: why perception would not act on the picture
+             * @description status refused: why perception would not act on the picture; status stopped: why the trial was stopped to do no harm (docs/starts.md)
              */
             refusal?: string | null;
             /** Seed */
             seed: number;
+            /**
+             * Shape
+             * @description the cut piece (docs/starts.md)
+             * @default square
+             */
+            shape: string;
             /** Status */
             status: string;
             /** Steps */
@@ -3268,6 +3303,8 @@ export interface operations {
                 tier?: string | null;
                 /** @description only this id's */
                 job_id?: number | null;
+                /** @description one cut piece; none: all */
+                shape?: string | null;
             };
             header?: never;
             path?: never;
@@ -3322,6 +3359,8 @@ export interface operations {
                 fabric?: string | null;
                 /** @description one difficulty tier; none: all */
                 tier?: string | null;
+                /** @description one cut piece; none: all */
+                shape?: string | null;
             };
             header?: never;
             path?: never;
@@ -3414,6 +3453,8 @@ export interface operations {
                 fabric?: string | null;
                 /** @description one difficulty tier; none: all */
                 tier?: string | null;
+                /** @description one cut piece; none: all */
+                shape?: string | null;
             };
             header?: never;
             path?: never;

@@ -128,7 +128,7 @@ def test_by_fabric_is_figure_14(stored: None, as_role: dict[str, httpx.Client]) 
 def test_filters_list_every_stored_value(stored: None, as_role: dict[str, httpx.Client]) -> None:
     assert as_role["client"].get("/api/evaluations/filters").json() == {
         "policy": ["random", "wrinkle"], "fabric": ["I", "II", "IV"],
-        "tier": ["buckles", "corner"], "stored_rows": 6}
+        "tier": ["buckles", "corner"], "shape": ["square"], "stored_rows": 6}
 
 
 def test_no_rows_no_tables(as_role: dict[str, httpx.Client]) -> None:
@@ -136,7 +136,7 @@ def test_no_rows_no_tables(as_role: dict[str, httpx.Client]) -> None:
     assert c.get("/api/evaluations/table2").json() == {"data": [], "count": 0}
     assert c.get("/api/evaluations/by-fabric").json() == {"fabrics": [], "data": [], "count": 0}
     assert c.get("/api/evaluations/filters").json() == {
-        "policy": [], "fabric": [], "tier": [], "stored_rows": 0}
+        "policy": [], "fabric": [], "tier": [], "shape": [], "stored_rows": 0}
 
 
 @pytest.mark.parametrize("path", ["/api/evaluations/table2", "/api/evaluations/by-fabric",
@@ -145,3 +145,20 @@ def test_job_clients_only(as_role: dict[str, httpx.Client], path: str) -> None:
     assert as_role["demonstrator"].get(path).status_code == 403
     assert as_role["anonymous"].get(path).status_code == 401
     assert as_role["admin"].get(path).status_code == 200
+
+
+def test_each_shape_is_its_own_latest_row_and_a_filter(db: Database,
+                                                      as_role: dict[str, httpx.Client]) -> None:
+    """A circle's row does not replace the square's: both count, and ?shape= picks one."""
+    store_rows(db, [(1, 0, "random", "I", "buckles", [1, 1], [True, True]),
+                    (2, 1, "random", "I", "buckles", [3], [False])])
+    with db.session(write=True) as s:
+        s.get(EvaluationRow, 2).shape = "circle"  # type: ignore[union-attr]
+    c = as_role["client"]
+    (row,) = c.get("/api/evaluations/table2").json()["data"]
+    assert (row["trials"], row["rows"]) == (3, 2)
+    (circle,) = c.get("/api/evaluations/table2", params={"shape": "circle"}).json()["data"]
+    assert (circle["trials"], circle["final_success_rate"]) == (1, 0.0)
+    assert c.get("/api/evaluations/filters").json()["shape"] == ["circle", "square"]
+    assert c.get("/api/evaluations", params={"shape": "circle"}).json()["data"][0]["shape"] \
+        == "circle"

@@ -29,7 +29,8 @@ def numpy_figures(trials: list[tuple[bool, int]]) -> dict:
     return {"trials": len(trials), "final_success_rate": float(np.mean([s for s, _ in trials])),
             "one_op_success_rate": sum(s and o == 1 for s, o in trials) / len(trials),
             "mean_operations": float(ops.mean()), "std_operations": float(ops.std()),
-            "min_operations": int(ops.min()), "max_operations": int(ops.max())}
+            "min_operations": int(ops.min()), "max_operations": int(ops.max()),
+            "worst_coverage_change": None}
 
 
 @pytest.mark.parametrize("trials", [*GROUPS, list(itertools.chain(*GROUPS))])
@@ -71,13 +72,27 @@ def test_every_place_a_row_is_kept_has_the_figures_as_figures_defines_them() -> 
     from flatcell.db.models import EvaluationRow
 
     columns = EvaluationRow.__table__.columns
-    kinds = {int: Integer, float: Float}
+    kinds = {int: Integer, float: Float, float | None: Float}
     for name, field in Figures.model_fields.items():
         assert isinstance(columns[name].type, kinds[field.annotation]), name  # type: ignore[index]
+        assert columns[name].nullable == (field.annotation == float | None), name
     for schema in (EvaluationPublic, EvaluationFigures, Table2Row):
         assert issubclass(schema, Figures)
-    assert list(EvaluationPublic.model_fields)[6:13] == list(FIGURES)  # after the row's key
+    assert list(EvaluationPublic.model_fields)[7:15] == list(FIGURES)  # after the row's key
     f = trial_figures(GROUPS[0])
     assert Figures.of(EvaluationRow(**f.as_dict())) == f
     assert Tally.of_row(EvaluationFigures(**f.as_dict(), rows=1)) == Tally.of_row(f)
     assert list(f.reported()) == list(FIGURES) and len(f.cells()) == len(TEXT_COLUMNS)
+
+
+def test_the_worst_coverage_change_is_the_least_and_pools_over_rows() -> None:
+    """Do no harm: a row keeps its worst trial's final − initial coverage; pooled rows keep the
+    worst of all; rows stored without it (None) do not hide another row's."""
+    a = trial_figures([(True, 1, 0.20), (True, 2, -0.05), (False, 10, 0.01)])
+    b = trial_figures([(True, 1, 0.12), (False, 3, -0.39)])
+    old = trial_figures([(True, 1)])
+    assert a.worst_coverage_change == pytest.approx(-0.05)
+    assert old.worst_coverage_change is None
+    assert pool(Tally.of_row(r) for r in (a, old, b)).worst_coverage_change == pytest.approx(-0.39)
+    assert pool(Tally.of_row(r) for r in (old, a)).worst_coverage_change == pytest.approx(-0.05)
+    assert a.cells()[-1] == "-0.05" and old.cells()[-1] == "–"

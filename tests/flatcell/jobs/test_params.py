@@ -35,19 +35,21 @@ def test_every_kind_has_a_minimal_example() -> None:
 
 def test_defaults_are_filled_in() -> None:
     assert validate_params("generate", {"count": 2}) == {
-        "count": 2, "fabric": "I", "tier": "buckles", "seed_start": 0, "appearance": "clean"}
+        "count": 2, "fabric": "I", "tier": "buckles", "shape": "square", "seed_start": 0,
+        "appearance": "clean"}
     assert validate_params("label-oracle", {"count": 5, "fabric": "III", "tier": "corner"}) == {
-        "count": 5, "fabric": "III", "tier": "corner", "seed_start": 0, "appearance": "clean"}
+        "count": 5, "fabric": "III", "tier": "corner", "shape": "square", "seed_start": 0,
+        "appearance": "clean"}
     assert validate_params("flatten", {"policy": "random", "trials": 3}) == {
-        "policy": "random", "trials": 3, "fabric": "I", "tier": "buckles", "max_ops": 10,
-        "seed_start": 0, "fault": None, "appearance": "clean"}
+        "policy": "random", "trials": 3, "fabric": "I", "tier": "buckles", "shape": "square",
+        "max_ops": 10, "seed_start": 0, "fault": None, "appearance": "clean"}
     collect = validate_params("collect", {"policy": "wrinkle", "trials": 3})
     assert (collect["sigma_px"], collect["explore_fraction"], collect["max_ops"]) == (6.0, 0.5, 10)
     assert (collect["branches"], collect["branch_sigma_px"], collect["branch_top"]) == (0, 12.0, 0)
     assert validate_params("evaluate", {"policies": ["random", "wrinkle"]}) == {
         "policies": ["random", "wrinkle"], "fabrics": ["I"], "tier": "buckles",
-        "seed_list": "table2", "seeds": None, "max_ops": 10, "appearance": "clean",
-        "perception": "auto"}
+        "shape": "square", "seed_list": "table2", "seeds": None, "max_ops": 10,
+        "appearance": "clean", "perception": "auto", "do_no_harm": False}
     train = validate_params("train", {})
     assert {k: train[k] for k in ("name", "sources", "image_size", "crop_side", "pn_epochs",
                                   "an_epochs", "proj_from_epoch", "use_projection", "fusion",
@@ -80,7 +82,7 @@ def test_json_scalars_from_the_cli_are_taken_as_typed() -> None:
     ("generate", {"count": "many"}, "count", "valid integer"),
     ("generate", {"count": 2.5}, "count", "fractional part"),
     ("generate", {"count": 2, "fabric": "V"}, "fabric", "'I', 'II', 'III' or 'IV'"),
-    ("generate", {"count": 2, "tier": "flat"}, "tier", "'buckles' or 'corner'"),
+    ("generate", {"count": 2, "tier": "flat"}, "tier", "'buckles', 'corner' or 'crumpled'"),
     ("generate", {"count": 2, "colour": "red"}, "colour", "Extra inputs are not permitted"),
     ("flatten", {"trials": 1}, "policy", "Field required"),
     ("flatten", {"policy": "random", "trials": 1, "fault": {"trial": 0}}, "fault.step",
@@ -257,3 +259,17 @@ def test_rl_params() -> None:
                                             "collect_jobs": [1, 1]}).message
     assert "collect_jobs" in refused("rl", {"parent": "learned/il@1",
                                             "collect_jobs": []}).message
+
+
+def test_the_params_offer_the_simulators_tiers_and_shapes() -> None:
+    from typing import get_args
+
+    from flatcell.jobs.params import Shape, Tier
+    from sim.shapes import SHAPES
+    from sim.states import TIERS
+
+    assert get_args(Tier) == TIERS
+    assert get_args(Shape) == SHAPES
+    assert validate_params("flatten", {"policy": "random", "trials": 1})["shape"] == "square"
+    e = refused("evaluate", {"policies": ["random"], "shape": "hexagon"})
+    assert "shape" in str(e) and "circle" in str(e)
