@@ -1,22 +1,24 @@
 import { afterEach, describe, expect, it, vi } from "vitest";
-import { byFabricBody, byFabricHead, operations, options, query, table2Body } from "./evaltables";
+import { byFabricBody, byFabricHead, operations, options, query, table2Body, worstChangeCell } from "./evaltables";
 import { Evaluations } from "./evaluations";
 import type { ByFabric, EvaluationFigures, Table2Row } from "./types";
 
 function figures(over: Partial<EvaluationFigures> = {}): EvaluationFigures {
   return {
     trials: 11, final_success_rate: 6 / 11, one_op_success_rate: 1 / 11, mean_operations: 47 / 11,
-    std_operations: Math.sqrt(618) / 11, min_operations: 1, max_operations: 8, rows: 3, ...over,
+    std_operations: Math.sqrt(618) / 11, min_operations: 1, max_operations: 8, rows: 3, worst_coverage_change: 0.1, ...over,
   };
 }
 
-const ALL = { policy: "all", fabric: "all", tier: "all" };
+const ALL = { policy: "all", fabric: "all", tier: "all", shape: "all" };
 
 describe("query", () => {
   it("sends only the filters that are set", () => {
     expect(query(ALL)).toBe("");
     expect(query({ ...ALL, fabric: "II" })).toBe("?fabric=II");
-    expect(query({ policy: "learned/a b", fabric: "I", tier: "corner" })).toBe("?policy=learned%2Fa+b&fabric=I&tier=corner");
+    expect(query({ policy: "learned/a b", fabric: "I", tier: "corner", shape: "all" })).toBe("?policy=learned%2Fa+b&fabric=I&tier=corner");
+    expect(query({ ...ALL, shape: "shirt-front" })).toBe("?shape=shirt-front");
+    expect(query({ ...ALL, tier: "crumpled", shape: "circle" })).toBe("?tier=crumpled&shape=circle");
   });
 });
 
@@ -35,13 +37,35 @@ describe("table2Body", () => {
     const tr = [...el.querySelectorAll("tr")];
     expect(tr.map((r) => r.dataset.policy)).toEqual(["random", "<b>"]);
     const cells = (r: Element) => [...r.querySelectorAll("td")].map((td) => td.textContent);
-    expect(cells(tr[0])).toEqual(["random", "11", "54.5%", "9.1%", "4.27 ± 2.26 (1–8)"]);
+    expect(cells(tr[0])).toEqual(["random", "11", "54.5%", "9.1%", "4.27 ± 2.26 (1–8)", "+0.10"]);
     expect(cells(tr[1]).slice(0, 3)).toEqual(["<b>", "5", "80.0%"]);
     expect(operations(figures({ mean_operations: 2, std_operations: 0, min_operations: 2, max_operations: 2 }))).toBe("2.00 ± 0.00 (2–2)");
   });
 
-  it("says so when there is nothing", () => {
+  it("shows the worst trial's coverage change signed, a warning when a trial left the cloth worse", () => {
+    const el = document.createElement("tbody");
+    el.innerHTML = table2Body([
+      { policy: "random", ...figures({ worst_coverage_change: -0.3149 }) },
+      { policy: "wrinkle", ...figures({ worst_coverage_change: 0.1 }) },
+      { policy: "old", ...figures({ worst_coverage_change: null }) },
+      { policy: "older", ...figures({ worst_coverage_change: undefined }) },
+    ]);
+    const worst = [...el.querySelectorAll<HTMLElement>("td.worst")];
+    expect(worst.map((td) => td.textContent)).toEqual(["−0.31", "+0.10", "–", "–"]);
+    expect(worst.map((td) => td.classList.contains("warning"))).toEqual([true, false, false, false]);
+    expect(worstChangeCell(0)).toBe('<td class="worst">+0.00</td>');
+  });
+
+  it("says so when there is nothing, across every column", () => {
     expect(table2Body([])).toContain("No rows");
+    const table = document.createElement("table");
+    const section = document.createElement("section");
+    new Evaluations(section);
+    table.innerHTML = `<tbody>${table2Body([])}</tbody>`;
+    const columns = section.querySelectorAll("#table2 thead th").length;
+    expect(columns).toBe(6);
+    expect(table.querySelector("td")!.getAttribute("colspan")).toBe(String(columns));
+    expect(section.querySelector("#table2 thead th:last-child")!.textContent).toBe("Worst Δcov");
   });
 });
 
@@ -79,7 +103,7 @@ describe("Evaluations panel", () => {
     vi.stubGlobal("fetch", async (url: string) => {
       calls.push(url);
       const body = url.startsWith("/api/evaluations/filters")
-        ? { policy: ["random", "wrinkle"], fabric: ["I", "II"], tier: ["buckles"], stored_rows: 4 }
+        ? { policy: ["random", "wrinkle"], fabric: ["I", "II"], tier: ["buckles"], shape: ["circle", "square"], stored_rows: 4 }
         : url.startsWith("/api/evaluations/table2")
           ? { data: [{ policy: "wrinkle", ...figures({ trials: url.includes("fabric=II") ? 1 : 2 }) }], count: 1 }
           : { fabrics: url.includes("fabric=II") ? ["II"] : ["I", "II"], data: [], count: 0 };
@@ -101,6 +125,13 @@ describe("Evaluations panel", () => {
     expect(calls).toEqual(["/api/evaluations/table2?fabric=II", "/api/evaluations/by-fabric?fabric=II"]);
     expect(section.querySelector("#table2 td.trials")!.textContent).toBe("1");
     expect([...section.querySelectorAll("#by-fabric th[data-fabric]")].map((th) => th.textContent)).toEqual(["II"]);
+
+    calls.length = 0;
+    expect([...section.querySelectorAll("#filter-shape option")].map((o) => o.textContent)).toEqual(["all", "circle", "square"]);
+    const shape = section.querySelector<HTMLSelectElement>("#filter-shape")!;
+    shape.value = "circle";
+    shape.dispatchEvent(new Event("change"));
+    await vi.waitFor(() => expect(calls).toEqual(["/api/evaluations/table2?fabric=II&shape=circle", "/api/evaluations/by-fabric?fabric=II&shape=circle"]));
   });
 
   it("drops an answer overtaken by a later change", async () => {

@@ -1,16 +1,17 @@
 // The paper's Table 2 and Figure 14 as HTML, from what the server has already pooled
 // (GET /api/evaluations/table2, /by-fabric): nothing is computed here, only shown.
-import { esc, num, pct } from "./html";
+import { esc, num, pct, signed } from "./html";
 import type { ByFabric, EvaluationFigures, Table2Row } from "./types";
 
 export interface Filters {
   policy: string; // "all" or a value
   fabric: string;
   tier: string;
+  shape: string;
 }
 
 export const ALL = "all";
-export const FIELDS = ["policy", "fabric", "tier"] as const;
+export const FIELDS = ["policy", "fabric", "tier", "shape"] as const;
 
 /** The query string of the filters: "all" is no filter. */
 export function query(f: Filters): string {
@@ -33,14 +34,21 @@ export function operations(r: EvaluationFigures): string {
   return `${num(r.mean_operations, 2)} ± ${num(r.std_operations, 2)} (${esc(r.min_operations)}–${esc(r.max_operations)})`;
 }
 
+/** The worst trial's coverage change (final − initial) as a cell: signed, 2 decimals, "–" when
+ * not recorded, a warning when a trial left the cloth worse than it found it. */
+export function worstChangeCell(v: number | null | undefined): string {
+  const worse = typeof v === "number" && v < 0;
+  return `<td class="worst${worse ? " warning" : ""}">${signed(v)}</td>`;
+}
+
 export function table2Body(rows: Table2Row[]): string {
-  if (!rows.length) return `<tr class="empty"><td colspan="5">No rows</td></tr>`;
+  if (!rows.length) return `<tr class="empty"><td colspan="6">No rows</td></tr>`;
   return rows
     .map(
       (r) => `<tr data-policy="${esc(r.policy)}">
         <td class="policy">${esc(r.policy)}</td><td class="trials">${esc(r.trials)}</td>
         <td class="final">${pct(r.final_success_rate)}</td><td class="one-op">${pct(r.one_op_success_rate)}</td>
-        <td class="ops">${operations(r)}</td></tr>`,
+        <td class="ops">${operations(r)}</td>${worstChangeCell(r.worst_coverage_change)}</tr>`,
     )
     .join("");
 }

@@ -18,7 +18,7 @@ export class Evaluations {
       <p id="evaluations-status" class="muted"></p>
       <h3>Table 2 <span class="muted">final success, one-operation success and operations per policy</span></h3>
       <div class="table-wrap"><table id="table2">
-        <thead><tr><th>Policy</th><th>Trials</th><th>Final success</th><th>One-op success</th><th>Operations<br /><span class="muted">mean ± std (min–max)</span></th></tr></thead>
+        <thead><tr><th>Policy</th><th>Trials</th><th>Final success</th><th>One-op success</th><th>Operations<br /><span class="muted">mean ± std (min–max)</span></th><th title="the least final − initial coverage over the trials: below 0, a trial left the cloth worse than it found it">Worst Δcov</th></tr></thead>
         <tbody></tbody>
       </table></div>
       <h3>Figure 14 <span class="muted">final success by fabric type</span></h3>
@@ -51,7 +51,10 @@ export class Evaluations {
   }
 
   filters(): Filters {
-    return { policy: this.select("policy").value, fabric: this.select("fabric").value, tier: this.select("tier").value };
+    return {
+      policy: this.select("policy").value, fabric: this.select("fabric").value, tier: this.select("tier").value,
+      shape: this.select("shape").value,
+    };
   }
 
   /** The tables for the current filters; an answer overtaken by a later change is dropped. */
@@ -67,7 +70,7 @@ export class Evaluations {
       const stored = Number(this.status.dataset.stored ?? 0);
       this.status.classList.remove("error");
       this.status.textContent = stored
-        ? `${stored} stored rows; the latest per policy, fabric and tier are pooled by trials`
+        ? `${stored} stored rows; the latest per policy, fabric, tier and shape are pooled by trials`
         : "No evaluations yet: run an evaluate job";
       this.section.querySelector("#table2 tbody")!.innerHTML = table2Body(t2.data);
       this.section.querySelector("#by-fabric thead")!.innerHTML = byFabricHead(g);

@@ -28,6 +28,18 @@ export function coveragePct(v: number | null | undefined, digits = 1): string {
   return pct(coverageOf(v), digits);
 }
 
+/** A start as pages name it: its tier, and its cut piece unless it is the paper's square
+ * ("buckles", "buckles · circle"). */
+export function startText(tier: string, shape: string | null | undefined): string {
+  return shape && shape !== "square" ? `${tier} · ${shape}` : tier;
+}
+
+/** A coverage change signed, 2 decimals, with a true minus ("−0.31", "+0.10"); missing as an en dash. */
+export function signed(v: number | null | undefined, digits = 2): string {
+  if (typeof v !== "number" || !Number.isFinite(v)) return "–";
+  return v < 0 ? `−${(-v).toFixed(digits)}` : `+${v.toFixed(digits)}`;
+}
+
 export function num(v: number | null | undefined, digits: number): string {
   return typeof v === "number" && Number.isFinite(v) ? v.toFixed(digits) : "–";
 }

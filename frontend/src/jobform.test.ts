@@ -74,6 +74,24 @@ describe("fieldsOf", () => {
   });
 });
 
+describe("the cut piece and do no harm", () => {
+  // flatten's shape and do_no_harm, as pydantic writes them (flatcell/jobs/params.py)
+  const EPISODE_BITS = {
+    type: "object",
+    properties: {
+      shape: { default: "square", description: "the cut piece", enum: ["square", "rectangle", "circle", "shirt-front"], title: "Shape", type: "string" },
+      do_no_harm: { default: true, description: "stop a trial that keeps making the cloth worse", title: "Do No Harm", type: "boolean" },
+    },
+  };
+
+  it("offers the shapes as a choice and do no harm as a checkbox, and sends both", () => {
+    const f = fieldsOf(EPISODE_BITS);
+    expect(f.map((x) => [x.name, x.kind, x.default])).toEqual([["shape", "choice", "square"], ["do_no_harm", "boolean", true]]);
+    expect(f[0].options).toEqual(["square", "rectangle", "circle", "shirt-front"]);
+    expect(readValues(f, reader({ shape: "circle", do_no_harm: false }))).toEqual({ shape: "circle", do_no_harm: false });
+  });
+});
+
 describe("readValues", () => {
   const fields = fieldsOf(FLATTEN);
 

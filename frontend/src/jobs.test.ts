@@ -73,6 +73,12 @@ describe("cells", () => {
     expect(jobSummary({ kind: "evaluate", params: { policies: ["random", "learned/pa@1"], fabrics: ["I", "III"], tier: "corner", seed_list: "table2", seeds: null } }))
       .toBe("random, learned/pa@1 · I, III · corner · seeds table2");
     expect(jobSummary({ kind: "generate", params: { count: 50, fabric: "II", tier: "buckles" } })).toBe("II · buckles · 50 images");
+    expect(jobSummary({ kind: "flatten", params: { policy: "wrinkle", trials: 4, fabric: "I", tier: "buckles", shape: "circle" } }))
+      .toBe("wrinkle · I · buckles · circle · 4 trials");
+    expect(jobSummary({ kind: "flatten", params: { policy: "wrinkle", trials: 4, fabric: "I", tier: "buckles", shape: "square" } }))
+      .toBe("wrinkle · I · buckles · 4 trials"); // the paper's square reads as before
+    expect(jobSummary({ kind: "evaluate", params: { policies: ["random"], fabrics: ["I"], tier: "crumpled", shape: "shirt-front", seed_list: "table2" } }))
+      .toBe("random · I · crumpled · shirt-front · seeds table2");
     expect(jobSummary({ kind: "train", params: { name: "pa", sources: ["human"], pn_epochs: 5, an_epochs: 6 } }))
       .toBe("learned/pa · human · PN 5 + AN 6 epochs");
   });

@@ -90,7 +90,8 @@ function list(v: unknown): string | null {
   return null;
 }
 
-/** A short line from the params: policies, fabrics, tier and the size of the job. */
+/** A short line from the params: policies, fabrics, tier (and the cut piece unless it is the
+ * square) and the size of the job. */
 export function jobSummary(job: Pick<JobPublic, "kind" | "params">): string {
   const p = job.params ?? {};
   const parts: string[] = [];
@@ -105,6 +106,7 @@ export function jobSummary(job: Pick<JobPublic, "kind" | "params">): string {
     const s = list(v);
     if (s) parts.push(s);
   }
+  if (typeof p.shape === "string" && p.shape && p.shape !== "square") parts.push(p.shape);
   if (typeof p.trials === "number") parts.push(`${p.trials} trials`);
   if (typeof p.count === "number") parts.push(`${p.count} images`);
   if (typeof p.seeds === "number") parts.push(`${p.seeds} seeds`);

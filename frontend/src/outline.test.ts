@@ -1,9 +1,17 @@
 import { afterEach, describe, expect, it } from "vitest";
-import { applyOutlineShown, outlineCount, outlinePath, outlineShown, outlineSvg, refusalText, setOutlineShown } from "./outline";
+import { applyOutlineShown, outlineCount, outlinePath, outlineShown, outlineSvg, refusalText, refusalTitle, setOutlineShown } from "./outline";
 import { stepHtml } from "./trialview";
 import type { StepPublic } from "./types";
 
 const square = [[[10, 10], [20, 10], [20, 20], [10, 20]]];
+
+function stepOf(): StepPublic {
+  return {
+    id: 1, index: 0, status: "ok", coverage_before: 0.6, coverage_after: 0.7, action_px: [1, 2, 3, 4],
+    action_table_m: null, noise_px: null, reward: 0.2, peak_force_n: 2, travel_m: 0.1, stop_reason: "force",
+    error: null, timings_s: null, before_url: "/b.png", after_url: "/a.png", replay: false,
+  };
+}
 
 describe("the mask outline", () => {
   afterEach(() => localStorage.clear());
@@ -55,5 +63,17 @@ describe("the mask outline", () => {
     expect(host.querySelector(".step-refusal")).toBeNull();
     expect(refusalText("too dark")).toBe("Perception refused this picture: too dark");
     expect(refusalText(null)).toBe("");
+  });
+
+  it("says a trial stopped to do no harm was stopped, not that perception refused it", () => {
+    const why = "stopped: 2 operations in a row lost coverage (0.75 → 0.72 → 0.69)";
+    expect(refusalText(why)).toBe("Stopped to do no harm: 2 operations in a row lost coverage (0.75 → 0.72 → 0.69)");
+    expect(refusalTitle(why)).not.toMatch(/perception/i);
+    expect(refusalTitle("too dark")).toMatch(/perception/);
+    expect(refusalText("the fabric stopped: at the edge")).toBe("Perception refused this picture: the fabric stopped: at the edge");
+    const host = document.createElement("div");
+    host.innerHTML = stepHtml({ ...stepOf(), refusal: why }, 256);
+    expect(host.querySelector(".step-refusal")!.getAttribute("title")).not.toMatch(/perception/i);
+    expect(host.querySelector(".step-facts dt:last-of-type")!.textContent).toBe("Stopped");
   });
 });

@@ -58,7 +58,27 @@ export function applyOutlineShown(root: ParentNode, shown: boolean): void {
   for (const svg of root.querySelectorAll<SVGElement>("svg.outline")) svg.toggleAttribute("hidden", !shown);
 }
 
-/** The line a perception refusal gets: the picture was not acted on, and why. */
+/** How a trial stopped to do no harm words its reason (status "stopped"): "stopped: …". */
+const STOPPED = "stopped: ";
+
+/** Whether a refusal is a do-no-harm stop rather than perception's refusal of a picture. */
+export function isStopped(reason: string | null | undefined): boolean {
+  return !!reason && reason.startsWith(STOPPED);
+}
+
+/** The line a refusal gets: perception would not act on the picture, or the trial was
+ * stopped to do no harm; and why. */
 export function refusalText(reason: string | null | undefined): string {
-  return reason ? `Perception refused this picture: ${reason}` : "";
+  if (!reason) return "";
+  return isStopped(reason)
+    ? `Stopped to do no harm: ${reason.slice(STOPPED.length)}`
+    : `Perception refused this picture: ${reason}`;
+}
+
+/** A refusal's tooltip: what it meant for the trial. */
+export function refusalTitle(reason: string | null | undefined): string {
+  if (!reason) return "";
+  return isStopped(reason)
+    ? "the trial was stopped to do no harm: it kept making the cloth worse"
+    : "perception would not act on the picture: the trial stopped there";
 }

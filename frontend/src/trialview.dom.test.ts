@@ -25,10 +25,10 @@ function job(over: Partial<JobPublic> = {}): JobPublic {
   } as JobPublic;
 }
 
-function trial(id: number, index: number): TrialPublic {
+function trial(id: number, index: number, over: Partial<TrialPublic> = {}): TrialPublic {
   return {
-    id, job_id: 5, index, policy: "random", policy_version: "1", fabric: "I", tier: "buckles", seed: index,
-    status: "running", success: null, operations: 0, initial_coverage: 0.6, final_coverage: null,
+    id, job_id: 5, index, policy: "random", policy_version: "1", fabric: "I", tier: "buckles", shape: "square", seed: index,
+    status: "running", success: null, operations: 0, initial_coverage: 0.6, final_coverage: null, ...over,
   };
 }
 
@@ -85,5 +85,57 @@ describe("TrialView following a live job", () => {
     expect(section.querySelector<HTMLButtonElement>("#replay-trial")!.hidden).toBe(false);
     view.destroy();
     section.remove();
+  });
+});
+
+describe("TrialView of a finished job", () => {
+  const shown: { section: HTMLElement; view: InstanceType<typeof TrialView> }[] = [];
+  afterEach(() => {
+    for (const { section, view } of shown.splice(0)) {
+      view.destroy();
+      section.remove();
+    }
+    vi.unstubAllGlobals();
+    streams.length = 0;
+  });
+
+  async function show(trials: TrialPublic[]): Promise<HTMLElement> {
+    vi.stubGlobal("fetch", async (url: string) => {
+      if (url.endsWith("/trials")) return json({ data: trials, count: trials.length });
+      const id = Number(url.split("/").pop());
+      return json({ ...trials.find((t) => t.id === id), steps: [] });
+    });
+    const section = document.createElement("section");
+    document.body.append(section);
+    const view = new TrialView(section, cfg, () => undefined);
+    shown.push({ section, view });
+    view.setJob(job({ status: "succeeded" }));
+    await settle();
+    return section;
+  }
+
+  it("names the cut piece beside the tier, and only when it is not the square", async () => {
+    const section = await show([
+      trial(21, 0, { status: "done" }),
+      trial(22, 1, { status: "done", shape: "circle" }),
+    ]);
+    const tier = (id: number) => section.querySelector(`#trials tr[data-trial-id="${id}"] td.tier`)!.textContent;
+    expect(tier(21)).toBe("buckles");
+    expect(tier(22)).toBe("buckles · circle");
+    const title = () => section.querySelector(".trial-title")!.textContent;
+    expect(title()).toBe("Trial 21 · random · fabric I · buckles · seed 0");
+    section.querySelector<HTMLElement>('#trials tr[data-trial-id="22"] td.tier')!.click();
+    expect(title()).toBe("Trial 22 · random · fabric I · buckles · circle · seed 1");
+  });
+
+  it("says a trial stopped to do no harm was stopped, not refused by perception", async () => {
+    const section = await show([
+      trial(31, 0, { status: "stopped", refusal: "stopped: 2 operations in a row lost coverage (0.75 → 0.72 → 0.69)" }),
+    ]);
+    const line = section.querySelector<HTMLElement>(".trial-refusal")!;
+    expect(line.hidden).toBe(false);
+    expect(line.textContent).toBe("Stopped to do no harm: 2 operations in a row lost coverage (0.75 → 0.72 → 0.69)");
+    expect(line.title).not.toMatch(/perception/i);
+    expect(section.querySelector('#trials tr[data-trial-id="31"] td.status')!.textContent).toBe("stopped");
   });
 });

@@ -43,7 +43,7 @@ describe("stepFromEvent", () => {
 
 describe("liveTotals", () => {
   const trial = {
-    id: 7, job_id: 1, index: 0, policy: "random", policy_version: "1", fabric: "I", tier: "buckles",
+    id: 7, job_id: 1, index: 0, policy: "random", policy_version: "1", fabric: "I", tier: "buckles", shape: "square",
     seed: 3, status: "running", success: null, operations: 0, initial_coverage: 0.7, final_coverage: null,
   };
   const steps = [

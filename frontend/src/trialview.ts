@@ -4,9 +4,9 @@ import type { Chart } from "chart.js";
 import { getJson } from "./api";
 import { colour, lineChart } from "./charts";
 import { openStream } from "./events";
-import { coverageOf, coveragePct, errorMessage, esc, num } from "./html";
+import { coverageOf, coveragePct, errorMessage, esc, num, startText } from "./html";
 import { isActive, progressText } from "./jobs";
-import { applyOutlineShown, outlineShown, outlineSvg, refusalText, setOutlineShown } from "./outline";
+import { applyOutlineShown, isStopped, outlineShown, outlineSvg, refusalText, refusalTitle, setOutlineShown } from "./outline";
 import { drawStepImage } from "./stepdraw";
 import type { JobPublic, ListOf, ProgressEvent, StepEvent, StepPublic, TrialPublic, TrialWithSteps, UiConfig } from "./types";
 
@@ -86,7 +86,7 @@ export function liveTotals(t: TrialPublic, steps: StepPublic[]): { operations: n
 function trialRow(t: TrialPublic, shown: boolean, steps: StepPublic[]): string {
   const live = liveTotals(t, steps);
   return `<tr data-trial-id="${esc(t.id)}" data-status="${esc(t.status)}"${shown ? ' class="selected"' : ""}>
-    <td class="trial-id" title="trial ${esc(t.index + 1)} of this job">${esc(t.id)}</td><td>${esc(t.policy)}</td><td>${esc(t.fabric)}</td><td>${esc(t.tier)}</td>
+    <td class="trial-id" title="trial ${esc(t.index + 1)} of this job">${esc(t.id)}</td><td>${esc(t.policy)}</td><td>${esc(t.fabric)}</td><td class="tier">${esc(startText(t.tier, t.shape))}</td>
     <td>${esc(t.seed)}</td><td class="status">${esc(t.status)}</td><td class="operations">${esc(live.operations)}</td>
     <td class="coverage">${coveragePct(t.initial_coverage)} → ${coveragePct(live.coverage)}</td>
     <td class="success" data-success="${esc(t.success)}">${successText(t)}</td></tr>`;
@@ -109,7 +109,7 @@ export function stepHtml(s: StepPublic, imagePx: number): string {
       <dt>Peak force</dt><dd class="force">${s.peak_force_n === null ? "–" : `${num(s.peak_force_n, 1)} N`}</dd>
       <dt>Stop</dt><dd class="stop-reason">${esc(s.stop_reason)}</dd>
       ${s.error && s.after_url ? `<dt>Error</dt><dd class="step-error">${esc(s.error)}</dd>` : ""}
-      ${s.refusal ? `<dt>Refused</dt><dd class="step-refusal warning" title="perception would not act on the after image: the trial stopped there">${esc(s.refusal)}</dd>` : ""}
+      ${s.refusal ? `<dt>${isStopped(s.refusal) ? "Stopped" : "Refused"}</dt><dd class="step-refusal warning" title="${isStopped(s.refusal) ? "the trial was stopped here to do no harm" : "perception would not act on the after image: the trial stopped there"}">${esc(s.refusal)}</dd>` : ""}
     </dl>
     ${s.replay ? `<button type="button" class="replay" data-step-id="${esc(s.id)}" data-step-index="${esc(s.index)}">Replay in 3D</button>` : ""}
   </div>`;
@@ -153,7 +153,7 @@ export class TrialView {
       <p id="trial-progress" class="muted"></p>
       <div class="table-wrap trials-wrap">
         <table id="trials">
-          <thead><tr><th title="the trial's number, as replays and the 3D viewer name it">Trial</th><th>Policy</th><th>Fabric</th><th>Tier</th><th>Seed</th><th>Status</th><th>Ops</th><th>Coverage</th><th>Success</th></tr></thead>
+          <thead><tr><th title="the trial's number, as replays and the 3D viewer name it">Trial</th><th>Policy</th><th>Fabric</th><th title="the start's tier, and its cut piece when it is not the square">Tier</th><th>Seed</th><th>Status</th><th>Ops</th><th>Coverage</th><th>Success</th></tr></thead>
           <tbody></tbody>
         </table>
       </div>
@@ -416,7 +416,7 @@ export class TrialView {
     if (!this.fetched.has(id)) void this.fetchTrial(id);
     const steps = this.cache.steps(id);
     detail.querySelector(".trial-title")!.textContent = trial
-      ? `Trial ${trial.id} · ${trial.policy} · fabric ${trial.fabric} · ${trial.tier} · seed ${trial.seed}`
+      ? `Trial ${trial.id} · ${trial.policy} · fabric ${trial.fabric} · ${startText(trial.tier, trial.shape)} · seed ${trial.seed}`
       : `Trial id ${id}`;
     const live = trial ? liveTotals(trial, steps) : null;
     detail.querySelector(".trial-outcome")!.textContent = trial && live
@@ -425,6 +425,7 @@ export class TrialView {
     detail.querySelector<HTMLElement>("#replay-trial")!.hidden = !steps.some((s) => s.replay);
     const refusal = detail.querySelector<HTMLElement>(".trial-refusal")!;
     refusal.textContent = refusalText(trial?.refusal);
+    refusal.title = refusalTitle(trial?.refusal);
     refusal.hidden = !trial?.refusal;
     this.renderSteps(steps);
     this.renderChart(trial, steps);
