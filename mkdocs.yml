@@ -49,6 +49,7 @@ nav:
   - The API: api.md
   - The simulated cell: simulation.md
   - Perception for any table: perception.md
+  - Beyond the paper's starts: starts.md
   - Imitation learning: learning.md
   - Reinforcement learning: rl.md
   - Monitoring: monitoring.md

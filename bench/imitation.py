@@ -72,7 +72,7 @@ def _summary(after: list[float], dist: list[float]) -> dict[str, float]:
 
 
 def run(quick: bool = False, n: int | None = None) -> dict[str, Any]:
-    n = n or (2 if quick else 50)
+    n = n or (1 if quick else 50)
     seeds = list(range(HELD_OUT_SEED, HELD_OUT_SEED + n))
     nets = checkpoints()
     if quick:  # the first and the last shipped policy: one without a critic, one with

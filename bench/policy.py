@@ -100,18 +100,20 @@ def _shipped(image: np.ndarray, reps: int) -> dict[str, Any]:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
+    """``quick`` (a smoke run): 5 repetitions, the 64-px networks and the paper's attention
+    network only, no training at 256 px."""
     torch.set_num_threads(2)
     reps = 5 if quick else 50
     shipped = _shipped(_camera_image(), reps)
     sizes = (64,) if quick else (64, 96, 128)
+    fusions: tuple[Fusion, ...] = ("attention",) if quick else ("attention", "gating")
     return {
         "bench": "policy", "threads": torch.get_num_threads(),
         "shipped_decision_median_ms": shipped["whole"]["median_ms"] if shipped else None,
         "shipped": shipped,
-        "paper_256": {"attention": _networks(256, "attention", reps),
-                      "gating": _networks(256, "gating", reps)},
+        "paper_256": {f: _networks(256, f, reps) for f in fusions},
         "networks_by_size": {str(s): {**_networks(s, "attention", reps),
                                       **_train_rate(s, 2 if quick else 6)} for s in sizes},
-        "training_256": _train_rate(256, 1 if quick else 2),
+        "training_256": None if quick else _train_rate(256, 2),
         "target_ms": 30,
     }

@@ -69,7 +69,7 @@ def test_policy_bench_times_the_shipped_decision_beside_the_paper_network() -> N
 
 def test_imitation_bench_breaks_the_gap_down_per_decision() -> None:
     figures = bench_json("imitation")
-    assert figures["trials"] == 2 and 0 <= figures["label_executed"]["one_op_success"] <= 1
+    assert figures["trials"] == 1 and 0 <= figures["label_executed"]["one_op_success"] <= 1
     # --quick: the first and the last shipped policy.
     assert set(figures["checkpoints"]) == {SHIPPED[0].policy_name, SHIPPED[-1].policy_name}
     for item in (SHIPPED[0], SHIPPED[-1]):

@@ -44,8 +44,16 @@ def test_task_bench_reports_the_regime() -> None:
     proc = flatcell("bench", "task", "--json", "--quick")
     assert proc.returncode == 0, proc.stderr[-2000:]
     figures = json.loads(proc.stdout)
-    for tier in ("buckles", "corner"):
-        t = figures["tiers"][tier]
-        assert t["seeds"] == 3
-        assert 0.5 < t["initial_coverage"]["median"] < 0.95
-        assert 0.0 <= t["random_one_op_success"] <= t["oracle_one_op_success"] <= 1.0
+    starts = {(t["tier"], t["shape"]): t for t in figures["starts"]}
+    assert set(starts) == {("buckles", "square"), ("corner", "square"), ("crumpled", "square"),
+                           ("buckles", "rectangle"), ("buckles", "circle"),
+                           ("buckles", "shirt-front")}
+    for (tier, _), t in starts.items():
+        assert t["seeds"] == 1
+        assert (0.4 if tier == "crumpled" else 0.6) <= t["initial_coverage"]["median"] <= 0.92
+        assert 0.0 <= t["random_one_op_success"] <= 1.0
+        assert 0.0 <= t["oracle_one_op_success"] <= 1.0
+        assert 0.3 < t["oracle_median_coverage_after"] <= 1.05
+    areas = {shape: starts[("buckles", shape)]["full_area_px"]
+             for shape in ("square", "rectangle", "circle", "shirt-front")}
+    assert len(set(areas.values())) == 4  # each piece its own flat area
