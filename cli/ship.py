@@ -21,6 +21,10 @@ def ship(
     avoid_repeats: Annotated[bool,
                              typer.Option(help="never repeat a pull that did nothing")] = True,
     tta: Annotated[bool, typer.Option(help="average over the image's flips")] = False,
+    pairs: Annotated[str, typer.Option(help="sides (the paper's left/right split) or any "
+                                       "(two points anywhere, arms uncrossed)")] = "sides",
+    guard: Annotated[bool, typer.Option(help="RL policies: never execute a pair the critic "
+                                        "expects to lose coverage (docs/starts.md)")] = False,
     parent: Annotated[str | None, typer.Option(
         help="RL policies: the parent's shipped name (e.g. learned/rl@1)")] = None,
 ) -> None:
@@ -29,8 +33,10 @@ def ship(
 
     if decision not in ("an", "pn", "critic"):
         fail(f"unknown decision {decision!r}; use an, pn or critic")
+    if pairs not in ("sides", "any"):
+        fail(f"unknown pairs {pairs!r}; use sides or any")
     with session() as s:
         size = pack(s, get_settings().data_dir, policy, out,
                     options={"decision": decision, "avoid_repeats": avoid_repeats, "tta": tta,
-                             "top_k": top_k}, parent=parent)
+                             "top_k": top_k, "pairs": pairs, "guard": guard}, parent=parent)
     err.print(f"{policy} → {out} ({size / 2**20:.1f} MiB)")

@@ -1,4 +1,4 @@
-"""Real worker processes for the fault tests."""
+"""Real workers: worker processes for the fault tests, and a job run by an in-process worker."""
 
 from __future__ import annotations
 
@@ -10,6 +10,27 @@ from collections.abc import Callable
 from pathlib import Path
 
 from flatcell.config import Settings
+from flatcell.db.models import JobStatus
+from flatcell.db.session import Database
+from flatcell.jobs.service import claim, create_job, get_job
+from worker.runner import Worker
+
+
+def run_job(settings: Settings, db: Database, kind: str, params: dict) -> int:
+    """Create a job, claim it for an in-process worker and run it; it must succeed."""
+    with db.session(write=True) as s:
+        job_id = create_job(s, kind, params, created_by=None)[0].id
+    w = Worker(settings, worker_id="test-worker")
+    try:
+        with w.db.session(write=True) as s:
+            claim(s, w.id, lease_s=30, job_id=job_id)
+        status = w.run_job(job_id)
+    finally:
+        w.close()
+    with db.session() as s:
+        job = get_job(s, job_id)
+        assert status == JobStatus.succeeded, job.error
+    return job_id
 
 
 def start_worker(settings: Settings, *, lease_s: float = 2.0, once: bool = False,

@@ -9,32 +9,15 @@ from flatcell.config import Settings
 from flatcell.db.models import (
     Annotation,
     AnnotationSource,
-    JobStatus,
     PolicyVersion,
     TrainingMetric,
 )
 from flatcell.db.session import Database
 from flatcell.errors import InvalidInput
-from flatcell.jobs.service import claim, create_job, get_job
-from worker.runner import Worker
+from flatcell.jobs.service import create_job
+from tests.worker.helpers import run_job
 
 pytestmark = pytest.mark.timeout(300)
-
-
-def run_job(settings: Settings, db: Database, kind: str, params: dict) -> int:
-    with db.session(write=True) as s:
-        job_id = create_job(s, kind, params, created_by=None)[0].id
-    w = Worker(settings, worker_id="test-worker")
-    try:
-        with w.db.session(write=True) as s:
-            claim(s, w.id, lease_s=30, job_id=job_id)
-        status = w.run_job(job_id)
-    finally:
-        w.close()
-    with db.session() as s:
-        job = get_job(s, job_id)
-        assert status == JobStatus.succeeded, job.error
-    return job_id
 
 
 def test_label_train_register_and_act(settings: Settings, db: Database, as_role) -> None:  # type: ignore[no-untyped-def]
