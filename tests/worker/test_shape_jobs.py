@@ -4,7 +4,6 @@ trial its policy will not act on, in words."""
 
 from __future__ import annotations
 
-import httpx
 import pytest
 from sqlalchemy import select
 
