@@ -25,7 +25,13 @@ from flatcell.config import Settings, default
 from flatcell.vision.background import BackgroundModel, segment_on
 from flatcell.vision.candidates import CandidateSet, grid_candidates
 from flatcell.vision.confidence import Trust
-from flatcell.vision.segment import Segmentation, segment
+from flatcell.vision.segment import (
+    NoFabricError,
+    Segmentation,
+    largest_component,
+    masked,
+    segment,
+)
 
 
 @dataclass(frozen=True)
@@ -79,6 +85,26 @@ def perceive(image: np.ndarray, *, full_area_px: float,
                       coverage=seg.coverage(full_area_px),
                       refusal=settings.trust.check(image, seg, full_area_px, last),
                       method="white-on-black" if background is None else "background")
+
+
+def perceive_outlined(image: np.ndarray, polygons: list[list[list[int]]], *, full_area_px: float,
+                      settings: PerceptionSettings = PerceptionSettings()) -> Perception:
+    """A stored picture perceived again from the mask it was perceived with, filled from its
+    stored outline (``outline``): for a picture segmented against a background model that is
+    not kept with it (a textured render's), which white-on-black would segment wrongly.
+    Raises NoFabricError when the outline encloses nothing."""
+    fill = np.zeros(image.shape[:2], np.uint8)
+    cv2.fillPoly(fill, [np.asarray(p, np.int32) for p in polygons], 1)
+    found = largest_component(fill)
+    if found is None:
+        raise NoFabricError("the stored outline encloses no fabric")
+    mask, area, centroid = found
+    seg = Segmentation(mask=mask, seg=masked(image, mask), area_px=area, centroid=centroid,
+                       threshold=float("nan"))
+    cands = grid_candidates(mask, centroid[0], spacing_px=settings.spacing_px,
+                            band_px=settings.band_px)
+    return Perception(image=image, segmentation=seg, candidates=cands,
+                      coverage=seg.coverage(full_area_px), method="stored outline")
 
 
 def outline(mask: np.ndarray, *, tolerance_px: float = 1.0) -> list[list[list[int]]]:

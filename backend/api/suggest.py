@@ -22,7 +22,7 @@ from flatcell.config import Settings
 from flatcell.db.session import Database
 from flatcell.images import read_png
 from flatcell.jobs.params import LEARNED_PREFIX
-from flatcell.perception import PerceptionSettings, perceive
+from flatcell.perception import PerceptionSettings, perceive, perceive_outlined
 from flatcell.policies.registry import load_policy
 from flatcell.storage import Store
 
@@ -36,6 +36,9 @@ class ImageRef:
     id: int
     sha256: str
     full_area_px: int
+    # A textured render's mask as perceived at ingest, against a background model that is not
+    # stored with it (None: perceive the picture again, white on black).
+    outline: list | None = None
 
 
 class Suggester:
@@ -85,8 +88,10 @@ class Suggester:
             return None
         try:
             rgb = read_png(self.store.image_path(image.sha256))
-            seen = perceive(rgb, full_area_px=image.full_area_px,
-                            settings=PerceptionSettings.of(self.settings))
+            settings = PerceptionSettings.of(self.settings)
+            seen = perceive_outlined(rgb, image.outline, full_area_px=image.full_area_px,
+                                     settings=settings) if image.outline else \
+                perceive(rgb, full_area_px=image.full_area_px, settings=settings)
             with self._lock:  # one decision at a time: torch's threads are the CPU's
                 action = policy.act(seen, np.random.default_rng(image.id))
         except Exception:

@@ -33,7 +33,7 @@ from flatcell.db.models import Step, StepBranch, Trial
 from flatcell.images import read_png
 from flatcell.jobs.service import collect_jobs
 from flatcell.learning.data import crop_for, preprocess
-from flatcell.perception import PerceptionSettings, perceive
+from flatcell.perception import PerceptionSettings, perceive, perceive_outlined
 from flatcell.storage import Store
 
 
@@ -90,12 +90,13 @@ class DatasetStats:
         return asdict(self)
 
 
-def stored_steps(session: Session, job_ids: list[int]) -> list[tuple[Step, int]]:
-    """(step, trial id) of every step of these jobs' trials, in trial then step order."""
+def stored_steps(session: Session, job_ids: list[int]) -> list[tuple[Step, int, bool]]:
+    """(step, trial id, whether the trial's picture was textured) of every step of these jobs'
+    trials, in trial then step order."""
     rows = session.execute(
-        select(Step, Trial.id).join(Trial, Step.trial_id == Trial.id)
+        select(Step, Trial.id, Trial.appearance).join(Trial, Step.trial_id == Trial.id)
         .where(Trial.job_id.in_(job_ids)).order_by(Trial.id, Step.index))
-    return [(step, tid) for step, tid in rows]
+    return [(step, tid, appearance is not None) for step, tid, appearance in rows]
 
 
 def stored_branches(session: Session, job_ids: list[int]) -> dict[tuple[int, int],
@@ -134,15 +135,20 @@ def build_tuples(session: Session, store: Store, settings: Settings, job_ids: li
     skipped: Counter[str] = Counter()
     branches = stored_branches(session, job_ids)
     n_branched = 0
-    for step, trial_id in stored_steps(session, job_ids):
+    for step, trial_id, textured in stored_steps(session, job_ids):
         reason = _skip_reason(step)
         if reason is not None:
             skipped[reason] += 1
             continue
         rgb = read_png(store.step_path(step.before_sha))
         # The policy's own perception (worker.episodes.seeing); its coverage is not used here.
-        seen = perceive(rgb, full_area_px=float(rgb.shape[0] * rgb.shape[1]),
-                        settings=PerceptionSettings.of(settings))
+        # A textured picture was segmented against its cell's background model, which is not
+        # stored: its mask comes back from the step's stored outline.
+        full = float(rgb.shape[0] * rgb.shape[1])
+        seen = perceive_outlined(rgb, step.outline, full_area_px=full,
+                                 settings=PerceptionSettings.of(settings)) \
+            if textured and step.outline else perceive(rgb, full_area_px=full,
+                                                       settings=PerceptionSettings.of(settings))
         seg = seen.segmentation
         crop = crop_for(seg.mask, image_size, crop_side)
         grey, m, c = preprocess(seg.seg, seg.mask, seen.candidates.all, crop)

@@ -172,3 +172,31 @@ def test_a_render_of_the_cell(rendered: tuple[Perception, float]) -> None:
     assert seen.coverage == pytest.approx(geometric, abs=0.03)
     assert 0.3 < seen.coverage < 0.95  # a deformed start, not a flat cloth
     check_candidates(seen, 12, 12)
+
+
+def test_a_stored_outline_gives_back_a_background_models_mask() -> None:
+    """A dark cloth on a wooden floor, perceived against the empty table's model and stored
+    with its outline: perceived again from the outline (what the suggester and RL data do, the
+    model not being stored) it is the same cloth; white on black would take the floor."""
+    from flatcell.perception import outline, perceive_outlined
+    from flatcell.vision.segment import mask_iou
+    from sim.cell import SimCell
+
+    cell = SimCell("I")
+    try:
+        obs = cell.reset(5002, "I", "buckles", "wood-floor")
+        seen = perceive(obs.image, full_area_px=obs.full_area_px, background=obs.background)
+    finally:
+        cell.close()
+    again = perceive_outlined(obs.image, outline(seen.segmentation.mask),
+                              full_area_px=obs.full_area_px)
+    assert mask_iou(again.segmentation.mask, seen.segmentation.mask) > 0.97
+    assert again.coverage == pytest.approx(seen.coverage, abs=0.02)
+    assert again.method == "stored outline" and len(again.candidates.all) > 10
+    try:
+        old = perceive(obs.image, full_area_px=obs.full_area_px).segmentation.mask
+        assert mask_iou(old, seen.segmentation.mask) < 0.5
+    except NoFabricError:
+        pass  # or the old pipeline finds nothing at all
+    with pytest.raises(NoFabricError, match="encloses no fabric"):
+        perceive_outlined(obs.image, [], full_area_px=obs.full_area_px)

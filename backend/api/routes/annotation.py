@@ -67,7 +67,11 @@ def _suggester(request: Request) -> Suggester | None:
 
 
 def _ref(image: Image | None) -> ImageRef | None:
-    return None if image is None else ImageRef(image.id, image.sha256, image.full_area_px)
+    if image is None:
+        return None
+    textured = image.appearance is not None and image.outline  # its mask came from a model
+    return ImageRef(image.id, image.sha256, image.full_area_px,
+                    outline=image.outline if textured else None)
 
 
 def _with_suggestion(request: Request, task: Task | None, image: ImageRef | None) -> None:
