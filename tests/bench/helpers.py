@@ -1,0 +1,20 @@
+"""Running `flatcell bench NAME --json --quick` as a user does, for the bench tests."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+# As a user runs them outside `make` (which exports MUJOCO_GL): the simulator's benches pick
+# a headless backend themselves (sim/__init__.py).
+NO_GL_ENV = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+
+
+def bench_json(name: str) -> dict:
+    proc = subprocess.run([sys.executable, "-m", "cli", "bench", name, "--json",
+                           "--quick"], capture_output=True, text=True, timeout=800,
+                          env=NO_GL_ENV)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout)
