@@ -77,7 +77,7 @@ def run_rl(ctx: JobContext, job: Job, p: RLParams) -> dict:
             cfg = replace(cfg, critic=critic.cfg)  # the parent's ensemble
         data, stats = build_tuples(s, ctx.store, ctx.settings, p.collect_jobs,
                                    image_size=train_cfg.image_size,
-                                   crop_side=train_cfg.crop_side)
+                                   crop_side=train_cfg.crop_side, norm=train_cfg.input_norm)
     with ctx.db.session(write=True) as s:
         set_progress(s, job.id, 0, cfg.pretrain_epochs + cfg.joint_epochs)
     fill_grasp(pn, data)

@@ -119,8 +119,10 @@ def _skip_reason(step: Step | StepBranch) -> str | None:
 
 
 def build_tuples(session: Session, store: Store, settings: Settings, job_ids: list[int], *,
-                 image_size: int, crop_side: int | None) -> tuple[Tuples, DatasetStats]:
-    """The tuples of these collect jobs' executed steps, and their statistics."""
+                 image_size: int, crop_side: int | None,
+                 norm: str = "none") -> tuple[Tuples, DatasetStats]:
+    """The tuples of these collect jobs' executed steps, and their statistics, preprocessed as
+    the parent policy sees its pictures (``norm``: its ``TrainConfig.input_norm``)."""
     collect_jobs(session, job_ids)
     segs: list[np.ndarray] = []
     cands: list[np.ndarray] = []
@@ -151,7 +153,7 @@ def build_tuples(session: Session, store: Store, settings: Settings, job_ids: li
                                                        settings=PerceptionSettings.of(settings))
         seg = seen.segmentation
         crop = crop_for(seg.mask, image_size, crop_side)
-        grey, m, c = preprocess(seg.seg, seg.mask, seen.candidates.all, crop)
+        grey, m, c = preprocess(seg.seg, seg.mask, seen.candidates.all, crop, norm=norm)
         executed = np.asarray(step.action_px, dtype=float).reshape(2, 2)
         noise = np.zeros(4) if step.noise_px is None else np.asarray(step.noise_px, dtype=float)
         chosen = crop.to_unit(executed - noise.reshape(2, 2)).ravel()
