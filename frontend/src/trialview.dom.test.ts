@@ -46,6 +46,16 @@ function json(body: unknown): Response {
 
 const settle = () => new Promise((r) => setTimeout(r, 60));
 
+/** The API's trial list and each trial (without steps), as the view fetches them. */
+function serveTrials(trials: () => TrialPublic[]): void {
+  vi.stubGlobal("fetch", async (url: string) => {
+    const all = trials();
+    if (url.endsWith("/trials")) return json({ data: all, count: all.length });
+    const id = Number(url.split("/").pop());
+    return json({ ...all.find((t) => t.id === id), steps: [] });
+  });
+}
+
 describe("TrialView following a live job", () => {
   afterEach(() => {
     vi.unstubAllGlobals();
@@ -54,11 +64,7 @@ describe("TrialView following a live job", () => {
 
   it("stays on the trial a replay was asked for, instead of moving on to the next live one", async () => {
     let trials = [trial(11, 0)];
-    vi.stubGlobal("fetch", async (url: string) => {
-      if (url.endsWith("/trials")) return json({ data: trials, count: trials.length });
-      const id = Number(url.split("/").pop());
-      return json({ ...trials.find((t) => t.id === id), steps: [] });
-    });
+    serveTrials(() => trials);
     const section = document.createElement("section");
     document.body.append(section);
     const replays: [number, number | null][] = [];
@@ -100,11 +106,7 @@ describe("TrialView of a finished job", () => {
   });
 
   async function show(trials: TrialPublic[]): Promise<HTMLElement> {
-    vi.stubGlobal("fetch", async (url: string) => {
-      if (url.endsWith("/trials")) return json({ data: trials, count: trials.length });
-      const id = Number(url.split("/").pop());
-      return json({ ...trials.find((t) => t.id === id), steps: [] });
-    });
+    serveTrials(() => trials);
     const section = document.createElement("section");
     document.body.append(section);
     const view = new TrialView(section, cfg, () => undefined);
