@@ -1,0 +1,26 @@
+"""`flatcell bench perception --json --quick`: segmentation against the empty table's model
+on every appearance set, and the confidence check's refusals of bad frames."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from flatcell.appearances import APPEARANCE_SETS
+from tests.bench.helpers import bench_json
+
+
+def test_perception_bench_scores_every_set_and_refuses_the_bad_frames(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("FLATCELL_DATA_DIR", str(tmp_path))  # its state library goes there
+    figures = bench_json("perception")
+    assert figures["seeds"] == 2
+    for name in APPEARANCE_SETS:
+        row = figures[name]
+        assert row["good_frames"] == 2 and row["bad_frames"] == 6
+        assert row["bad_refused"] == 6 and row["good_refused"] == 0, (name, row)
+        if name != "clean":  # a textured picture: segmented against its table's model
+            assert row["iou_background_mean"] > 0.9, (name, row)
+    assert figures["clean"]["iou_white_on_black_mean"] > 0.95
+    assert figures["wood-floor"]["iou_white_on_black_mean"] < 0.5  # the old pipeline's failure
