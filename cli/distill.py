@@ -52,7 +52,10 @@ def distill(
                                        out_dir=work, library=library, processes=processes)
         (work / "gather.json").write_text(json.dumps(stats, indent=1))
         err.print(f"gathered: {stats}")
-    data = load_parts(parts)
+    try:
+        data = load_parts(parts)
+    except ValueError as exc:
+        fail(str(exc))
     blob = checkpoint_blob(teacher)
     pn, an, _cfg, options = load_checkpoint(blob)
     critic = load_critic(blob)

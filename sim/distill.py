@@ -86,7 +86,9 @@ def _gather_part(args: tuple) -> dict:
 def gather_parallel(teacher_path: Path, seeds: list[int], *, pictures: int, ops: int,
                     out_dir: Path, library: Path | None, processes: int = 2,
                     appearance: str = TRAINING) -> tuple[list[Path], list[dict]]:
-    """``gather`` over ``processes`` processes (seeds dealt round-robin), one file each."""
+    """``gather`` over ``processes`` processes (seeds dealt round-robin), one file each; no
+    more processes than seeds."""
+    processes = max(1, min(processes, len(seeds)))
     parts = [(teacher_path, seeds[i::processes], pictures, ops, out_dir / f"part-{i}.npz",
               library, appearance) for i in range(processes)]
     with mp.get_context("spawn").Pool(processes) as pool:

@@ -56,7 +56,10 @@ class DistillArrays:
 
     @classmethod
     def load(cls, *paths: Path) -> DistillArrays:
-        parts = [dict(np.load(p)) for p in paths]
+        parts = [part for part in (dict(np.load(p)) for p in paths) if len(part["state"])]
+        if not parts:  # a part of no rows has no shapes to join
+            raise ValueError(f"no distillation rows in {', '.join(p.name for p in paths)}: "
+                             f"every start was skipped or flat; gather more seeds")
         offset, merged = 0, []
         for part in parts:  # states of different files are different states
             part["state"] = part["state"] + offset

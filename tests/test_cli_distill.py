@@ -1,0 +1,57 @@
+"""`flatcell distill` end to end on two starts: the teacher's decisions gathered on varied
+pictures, a student trained and packed; the student loads as a policy that reads canonical
+grey and acts on a varied picture. A run that gathers nothing says so."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from flatcell.policies.learned import LearnedPolicy
+from flatcell.policies.shipped import SHIPPED
+
+TEACHER = next(s for s in SHIPPED if (s.name, s.version) == ("rl", 2))
+
+
+def distill(tmp_path: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "FLATCELL_DATA_DIR": str(tmp_path / "data"), "MUJOCO_GL": "egl"}
+    return subprocess.run([sys.executable, "-m", "cli", "distill", str(TEACHER.path),
+                           "--work", str(tmp_path / "work"), *args], capture_output=True,
+                          text=True, timeout=900, env=env)
+
+
+def test_a_student_is_distilled_packed_and_acts_on_a_varied_picture(tmp_path: Path) -> None:
+    out = tmp_path / "student.pt"
+    proc = distill(tmp_path, "--out", str(out), "--count", "2", "--pictures", "1", "--ops",
+                   "1", "--epochs", "1", "--processes", "1", "--seed-start", "300000")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    student = LearnedPolicy(out)
+    assert student.cfg.input_norm == "canonical" and student.critic is not None
+    assert student.decision == LearnedPolicy(TEACHER.path).decision  # the teacher's options
+
+    from flatcell.episode import Seeing
+    from sim.cell import SimCell
+
+    cell = SimCell("I")
+    try:
+        obs = cell.reset(5004, appearance="varied")
+        seen = Seeing()(obs)
+        action = student.act(seen, np.random.default_rng(0))
+    finally:
+        cell.close()
+    mask = seen.segmentation.mask
+    for x, y in (action.left, action.right):
+        assert mask[int(y), int(x)]  # on the cloth
+
+
+def test_no_rows_is_a_clear_refusal(tmp_path: Path) -> None:
+    work = tmp_path / "work"
+    work.mkdir()
+    np.savez(work / "part-0.npz", state=np.zeros(0))
+    proc = distill(tmp_path, "--out", str(tmp_path / "s.pt"), "--reuse")
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "no distillation rows" in proc.stderr and not (tmp_path / "s.pt").exists()
