@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -132,11 +132,12 @@ def register_policy_version(session: Session, *, name: str, version: int, checkp
                         format_version=format_version)
     session.add(row)
     session.flush()
-    for net, curve in curves.items():
-        for metric, values in curve.items():
-            session.add_all(TrainingMetric(policy_id=row.id, network=net, name=metric,
-                                           epoch=i + 1, value=float(v))
-                            for i, v in enumerate(values) if math.isfinite(v))  # nan: no point
+    points = [{"policy_id": row.id, "network": net, "name": metric, "epoch": i + 1,
+               "value": float(v)}
+              for net, curve in curves.items() for metric, values in curve.items()
+              for i, v in enumerate(values) if math.isfinite(v)]  # nan: no point
+    if points:  # one executemany: a shipped policy has thousands (ORM objects took seconds)
+        session.execute(insert(TrainingMetric), points)
     return row
 
 
