@@ -34,13 +34,16 @@ def fine_progress(s: Session, job: Job) -> float:
 
 
 def latest(job: Job) -> str:
-    """A train job's last epoch as a few words (its losses), else ''."""
+    """A train or rl job's last epoch as a few words (its network or phase, its losses), else
+    ''."""
     last = (job.result or {}).get("latest") if not job.status.finished else None
     if not last:
         return ""
+    what = last.get("network") or last.get("phase") or "training"  # train: network; rl: phase
     losses = " ".join(f"{k} {v:.4g}" for k, v in last.items()
-                      if k not in ("network", "epoch", "epochs") and isinstance(v, float))
-    return f" · {last['network']} epoch {last['epoch']}/{last['epochs']} {losses}"
+                      if k not in ("network", "phase", "epoch", "epochs")
+                      and isinstance(v, float))
+    return f" · {what} epoch {last.get('epoch', '?')}/{last.get('epochs', '?')} {losses}"
 
 
 def summary(job: Job) -> str:
