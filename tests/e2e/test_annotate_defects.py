@@ -3,7 +3,6 @@ undo, what Backspace undoes, new images after "Nothing left", a portrait window.
 
 from __future__ import annotations
 
-import httpx
 import pytest
 from playwright.sync_api import expect
 
@@ -17,14 +16,14 @@ from tests.e2e.test_annotate_page import (
     shown_image,
     wait_for_new_image,
 )
-from tests.helpers import fabric_png
+from tests.helpers import client, fabric_png
 
 pytestmark = pytest.mark.e2e
 
 
 def test_undo_counts_backspace_nothing_left_and_a_portrait_window(server: str, keys) -> None:  # type: ignore[no-untyped-def]
     assert (FRONTEND_DIST / "index.html").exists(), "build the frontend first: make build"
-    with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup:
+    with client(server, keys.supervisor) as sup:
         seed(sup, 1)
         with chromium() as browser:
             page = browser.new_page(viewport={"width": 800, "height": 1000})

@@ -14,6 +14,7 @@ from flatcell.db.models import Annotation, AnnotationKind
 from flatcell.db.session import Database
 from tests.backend.test_annotation_api import seed
 from tests.e2e.browser import chromium, watch_csp
+from tests.helpers import client
 
 pytestmark = pytest.mark.e2e
 
@@ -45,7 +46,7 @@ def wait_for_new_image(page: Page, old: int) -> int:
 
 def test_label_three_undo_one_skip_one(server: str, keys, db: Database, tmp_path) -> None:  # type: ignore[no-untyped-def]
     assert (FRONTEND_DIST / "index.html").exists(), "build the frontend first: make build"
-    with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup:
+    with client(server, keys.supervisor) as sup:
         seed(sup, 5)
         with chromium() as browser:
             page = browser.new_page(viewport={"width": 1280, "height": 900})

@@ -9,7 +9,6 @@ import time
 from pathlib import Path
 
 import cv2
-import httpx
 import numpy as np
 import pytest
 from playwright.sync_api import Browser, Page, expect
@@ -17,7 +16,7 @@ from playwright.sync_api import Browser, Page, expect
 from backend.main import FRONTEND_DIST
 from flatcell.config import Settings
 from tests.e2e.browser import chromium, watch_csp
-from tests.helpers import PATIENCE_S
+from tests.helpers import PATIENCE_S, client
 from tests.worker.helpers import start_worker, stop
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(600)]
@@ -53,7 +52,7 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
     log = tmp_path / "worker.log"
     worker = None
     try:
-        with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
+        with client(server, keys.supervisor) as sup, \
                 chromium() as browser:
             blocked: list[str] = []
             page = log_in(browser, server, keys.supervisor, blocked)

@@ -10,7 +10,6 @@ import re
 import zipfile
 from pathlib import Path
 
-import httpx
 import pytest
 from playwright.sync_api import Browser, Page, expect
 
@@ -18,7 +17,7 @@ from backend.main import FRONTEND_DIST
 from flatcell.db.models import PolicyVersion, Trial
 from tests.backend.test_annotation_api import label, nxt, seed
 from tests.e2e.browser import chromium, watch_csp
-from tests.helpers import PATIENCE_S, fabric_png
+from tests.helpers import PATIENCE_S, client, fabric_png
 from tests.worker.helpers import wait_for
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(120)]
@@ -38,7 +37,7 @@ def log_in(browser: Browser, server: str, key: str, blocked: list[str],
 def test_start_refuse_follow_and_cancel_jobs_from_the_form(server: str, keys, db) -> None:  # type: ignore[no-untyped-def]
     with db.session(write=True) as s:  # a trained policy, as a train job registers it
         s.add(PolicyVersion(name="demo", version=1, checkpoint="models/demo-1.pt", config={}))
-    with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
+    with client(server, keys.supervisor) as sup, \
             chromium() as browser:
         blocked: list[str] = []
         page = log_in(browser, server, keys.supervisor, blocked)
@@ -128,7 +127,7 @@ def drop(page: Page, selector: str, files: list[tuple[str, str, bytes]]) -> None
 
 
 def test_upload_by_drag_and_drop_with_a_result_per_file(server: str, keys) -> None:  # type: ignore[no-untyped-def]
-    with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
+    with client(server, keys.supervisor) as sup, \
             chromium() as browser:
         old = fabric_png(7)
         r = sup.post("/api/images", files=[("files", ("earlier.png", old, "image/png"))])
@@ -165,8 +164,8 @@ def test_upload_by_drag_and_drop_with_a_result_per_file(server: str, keys) -> No
 
 
 def test_review_two_labels_from_the_keyboard_and_export(server: str, keys, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
-            httpx.Client(base_url=server, headers={"X-API-Key": keys.demonstrator}) as demo, \
+    with client(server, keys.supervisor) as sup, \
+            client(server, keys.demonstrator) as demo, \
             chromium() as browser:
         seed(sup, 3)
         made = []
@@ -260,7 +259,7 @@ def test_admin_creates_sees_once_and_revokes_a_key(server: str, keys) -> None:  
         expect(row.locator(".role")).to_have_text("demonstrator")
         warning = page.locator("#key-warning")
         expect(warning).to_be_hidden()  # a new name: nothing to warn about
-        with httpx.Client(base_url=server, headers={"X-API-Key": key}) as c:
+        with client(server, key) as c:
             assert c.get("/api/auth/me").json()["name"] == "newbie"
         page.click("#key-done")
         expect(value).to_be_hidden()
@@ -281,7 +280,7 @@ def test_admin_creates_sees_once_and_revokes_a_key(server: str, keys) -> None:  
         expect(row.locator("button.revoke")).to_have_text("Really revoke?")
         row.locator("button.revoke").click()
         expect(row).to_have_attribute("data-state", "revoked")
-        with httpx.Client(base_url=server, headers={"X-API-Key": key}) as c:
+        with client(server, key) as c:
             assert c.get("/api/auth/me").status_code == 401
         # A supervisor has no keys page.
         page2 = log_in(browser, server, keys.supervisor, blocked)
@@ -292,7 +291,7 @@ def test_admin_creates_sees_once_and_revokes_a_key(server: str, keys) -> None:  
 
 
 def test_a_fresh_dashboard_opens_on_the_newest_job_with_trials(server: str, keys, db) -> None:  # type: ignore[no-untyped-def]
-    with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
+    with client(server, keys.supervisor) as sup, \
             chromium() as browser:
         flatten = sup.post("/api/jobs", json={"kind": "flatten", "params": {
             "policy": "random", "trials": 1}}).json()["id"]
@@ -313,7 +312,7 @@ def test_a_fresh_dashboard_opens_on_the_newest_job_with_trials(server: str, keys
 
 
 def test_the_stop_button_stops_the_cells_and_says_who(server: str, keys) -> None:  # type: ignore[no-untyped-def]
-    with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
+    with client(server, keys.supervisor) as sup, \
             chromium() as browser:
         blocked: list[str] = []
         page = log_in(browser, server, keys.supervisor, blocked)

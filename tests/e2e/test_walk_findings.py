@@ -9,7 +9,6 @@ from __future__ import annotations
 import datetime as dt
 import re
 
-import httpx
 import pytest
 from playwright.sync_api import Page, expect
 
@@ -22,7 +21,7 @@ from tests.e2e.browser import chromium, watch_csp
 from tests.e2e.test_annotate_page import shown_image, wait_for_new_image
 from tests.e2e.test_dashboard_pages import log_in
 from tests.e2e.test_label_results import simulated_queue
-from tests.helpers import fabric_png, running_server
+from tests.helpers import client, fabric_png, running_server
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
@@ -34,7 +33,7 @@ def test_a_suggestion_backspace_the_waiting_result_and_the_outline(
     quiet, key, supervisor = simulated_queue(settings, db, count=2, seed_start=730)
     # No worker from here on: each label's execution stays queued.
     with running_server(quiet) as base, chromium() as browser, \
-            httpx.Client(base_url=base, headers={"X-API-Key": supervisor}) as sup:
+            client(base, supervisor) as sup:
         page = browser.new_page(viewport={"width": 1280, "height": 900})
         blocked = watch_csp(page)
         page.goto(base)
@@ -127,7 +126,7 @@ def test_the_dashboard_at_1400_px(server: str, keys, db: Database, store: Store,
                                   settings: Settings) -> None:
     with db.session(write=True) as s:
         register_shipped(s, settings.data_dir)
-    with httpx.Client(base_url=server, headers={"X-API-Key": keys.supervisor}) as sup, \
+    with client(server, keys.supervisor) as sup, \
             chromium() as browser:
         done = sup.post("/api/jobs", json={"kind": "flatten", "params": {
             "policy": "random", "trials": 1}}).json()["id"]

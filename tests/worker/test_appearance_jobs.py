@@ -6,11 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import httpx
 import pytest
 
 from flatcell.config import Settings
-from tests.helpers import PATIENCE_S
+from tests.helpers import PATIENCE_S, client
 from tests.worker.helpers import start_worker, stop, wait_for
 
 pytestmark = pytest.mark.timeout(600)
@@ -20,7 +19,7 @@ def test_a_wood_floor_evaluation_refuses_the_old_pipeline_and_acts_with_the_new(
         server: str, keys, settings: Settings, tmp_path: Path) -> None:
     worker = start_worker(settings, log=tmp_path / "worker.log")
     try:
-        with httpx.Client(base_url=server, headers={"X-API-Key": keys.client}) as c:
+        with client(server, keys.client) as c:
             jobs = {}
             for perception in ("white-on-black", "auto"):
                 body = {"kind": "evaluate", "params": {

@@ -42,10 +42,12 @@ def test_defaults_are_filled_in() -> None:
         "appearance": "clean"}
     assert validate_params("flatten", {"policy": "random", "trials": 3}) == {
         "policy": "random", "trials": 3, "fabric": "I", "tier": "buckles", "shape": "square",
-        "max_ops": 10, "seed_start": 0, "fault": None, "appearance": "clean"}
+        "max_ops": 10, "seed_start": 0, "fault": None, "appearance": "clean",
+        "do_no_harm": True}  # a flatten job is a cell at work: it stops a trial that keeps losing
     collect = validate_params("collect", {"policy": "wrinkle", "trials": 3})
     assert (collect["sigma_px"], collect["explore_fraction"], collect["max_ops"]) == (6.0, 0.5, 10)
     assert (collect["branches"], collect["branch_sigma_px"], collect["branch_top"]) == (0, 12.0, 0)
+    assert collect["do_no_harm"] is False  # RL data wants the losses too
     assert validate_params("evaluate", {"policies": ["random", "wrinkle"]}) == {
         "policies": ["random", "wrinkle"], "fabrics": ["I"], "tier": "buckles",
         "shape": "square", "seed_list": "table2", "seeds": None, "max_ops": 10,
@@ -238,7 +240,7 @@ def test_learned_options_parse(query: str, options: dict[str, str | bool]) -> No
     ("avoid_repeats=True", "choose from ['true', 'false']"),  # the values are lower case
     ("snap", "snap=''"),
     ("speed=fast", ("unknown option 'speed' of learned/il@1; choose from "
-                    "['avoid_repeats', 'decision', 'snap', 'top_k', 'tta']")),
+                    "['avoid_repeats', 'decision', 'guard', 'pairs', 'snap', 'top_k', 'tta']")),
 ])
 def test_bad_learned_options_are_refused_naming_the_allowed_values(query: str, says: str) -> None:
     name = f"learned/il@1?{query}"
