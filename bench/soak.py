@@ -214,7 +214,9 @@ def hostile_files() -> dict[str, tuple[str, bytes]]:
 
 def uploader(base: str, key: str, tally: Tally, stop: threading.Event, seed: int) -> None:
     files = hostile_files()
-    kinds = [*files, "good", "no_key_64mb"]
+    # The 64 MB anonymous upload first: each uploader sends it whatever the run's length (on a
+    # loaded machine a quick run may end within one cycle of the kinds).
+    kinds = ["no_key_64mb", *files, "good"]
     n = 0
     with httpx.Client(base_url=base, headers={"X-API-Key": key}, timeout=TIMEOUT) as c, \
             httpx.Client(base_url=base, timeout=TIMEOUT) as anonymous:

@@ -385,8 +385,8 @@ def read_packet(sock: socket.socket, timeout_s: float, what: str = "b-CAP reply"
             if left <= 0:
                 raise BcapTimeout(f"{what}: no whole packet within {timeout_s:g} s "
                                   f"({got} of {n} bytes of a part)")
-            sock.settimeout(left)
             try:
+                sock.settimeout(left)  # a socket closed by another thread: OSError here too
                 chunk = sock.recv(n - got)
             except TimeoutError:
                 raise BcapTimeout(f"{what}: no whole packet within {timeout_s:g} s") from None

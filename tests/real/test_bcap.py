@@ -22,6 +22,7 @@ from real.denso.bcap import (
     BcapProtocolError,
     BcapTimeout,
     decode_packet,
+    read_packet,
 )
 
 TIMEOUT_S = 0.5  # the client's reply timeout in these tests
@@ -315,3 +316,15 @@ def test_no_controller_is_a_connection_error() -> None:
     client = BcapClient("127.0.0.1", port, timeout_s=TIMEOUT_S)
     with pytest.raises(BcapConnectionError, match=f"127.0.0.1:{port}"):
         client.connect()
+
+
+def test_a_socket_closed_under_a_reader_is_a_lost_connection_not_an_oserror() -> None:
+    """Another thread closing the socket (a dropped link, the emulator's drop_connections)
+    while a packet is being read: the reader says the connection was lost."""
+    a, b = socket.socketpair()
+    try:
+        a.close()
+        with pytest.raises(BcapConnectionError, match="connection lost"):
+            read_packet(a, TIMEOUT_S, "b-CAP reply")
+    finally:
+        b.close()
