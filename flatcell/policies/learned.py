@@ -163,11 +163,15 @@ class LearnedPolicy(Policy):
         return np.concatenate([self._pn_point(pred, c.left, mid, True),
                                self._pn_point(pred, c.right, mid, False)]).astype(float)
 
+    @staticmethod
+    def _spacing(seen: Perception) -> int:
+        """The candidate grid's spacing (12 px, the default grid's, where it is not known)."""
+        return seen.candidates.spacing_px or 12
+
     def _anywhere(self, seen: Perception) -> np.ndarray:
         """Every grid point on the fabric, the centre band's too (``pairs=any``)."""
-        c = seen.candidates
-        return grid_candidates(seen.segmentation.mask, c.center_x,
-                               spacing_px=c.spacing_px or 12, band_px=0).all
+        return grid_candidates(seen.segmentation.mask, seen.candidates.center_x,
+                               spacing_px=self._spacing(seen), band_px=0).all
 
     @staticmethod
     def _arms_for(p: np.ndarray, q: np.ndarray) -> np.ndarray:
@@ -184,7 +188,7 @@ class LearnedPolicy(Policy):
             return []
         s = self._pn_scores(pred, pts)
         far = np.linalg.norm(pts[:, None] - pts[None], axis=2) \
-            >= ANY_MIN_SPACINGS * (seen.candidates.spacing_px or 12)
+            >= ANY_MIN_SPACINGS * self._spacing(seen)
         valid = np.triu(far, 1)
         total = np.where(valid, s[:, None] + s[None, :], -np.inf)
         out: list[np.ndarray] = []
