@@ -1,3 +1,4 @@
+// @vitest-environment jsdom
 import { afterEach, describe, expect, it, vi } from "vitest";
 import { byFabricBody, byFabricHead, operations, options, query, table2Body, worstChangeCell } from "./evaltables";
 import { Evaluations } from "./evaluations";

@@ -1,3 +1,4 @@
+// @vitest-environment jsdom
 import { describe, expect, it } from "vitest";
 import { JobStore, jobSummary, pickJob, progressText } from "./jobs";
 import type { JobPublic } from "./types";

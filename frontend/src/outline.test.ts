@@ -1,3 +1,4 @@
+// @vitest-environment jsdom
 import { afterEach, describe, expect, it } from "vitest";
 import { applyOutlineShown, outlineCount, outlinePath, outlineShown, outlineSvg, refusalText, refusalTitle, setOutlineShown } from "./outline";
 import { stepHtml } from "./trialview";

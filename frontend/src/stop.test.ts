@@ -1,3 +1,4 @@
+// @vitest-environment jsdom
 import { afterEach, describe, expect, it, vi } from "vitest";
 import { STOP_REASON, StopButton, stopSummary } from "./stop";
 import type { CellStopPublic } from "./types";

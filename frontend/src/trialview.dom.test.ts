@@ -1,3 +1,4 @@
+// @vitest-environment jsdom
 import { afterEach, describe, expect, it, vi } from "vitest";
 import type { StreamOptions } from "./events";
 import type { JobPublic, StepPublic, TrialPublic, UiConfig } from "./types";

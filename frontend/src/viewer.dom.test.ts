@@ -1,3 +1,4 @@
+// @vitest-environment jsdom
 import { afterEach, describe, expect, it, vi } from "vitest";
 import type { WorkerPublic } from "./types";
 import { NO_VIEWER, Viewer, viewerSrc } from "./viewer";
