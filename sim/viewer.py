@@ -156,6 +156,10 @@ class CellViewer:
         scene.set_up_direction("+z")
         self.server.initial_camera.position = (0.0, -0.74, 0.66)
         self.server.initial_camera.look_at = (0.0, 0.06, 0.0)
+        # viser's default lights cast shadows: every frame then renders the shadow maps first,
+        # about 0.3 s of CPU a frame in a browser without a GPU (software WebGL) even when idle.
+        # The cell reads as well without them; our own two lights cast none.
+        scene.configure_default_lights(cast_shadow=False)
         scene.add_light_ambient("/light/ambient", intensity=0.6)
         scene.add_light_directional("/light/key", intensity=1.6, position=(0.9, -0.7, 1.3))
         # Fixed geometry (table, frame): one node per geom, in world coordinates.

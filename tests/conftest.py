@@ -25,7 +25,16 @@ from tests.helpers import client, running_server
 TIMEOUT_FACTOR = 3
 
 
+# Test files marked `heavy` (a worker, a training run or a bench: tens of CPU-seconds) or `e2e`
+# (a browser) run first: pytest-xdist hands out whole files in collection order, and a heavy
+# file left for last keeps one process busy while the others idle.
+FIRST_MARKS = ("heavy", "e2e")
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    first = {item.path for item in items
+             if any(item.get_closest_marker(m) for m in FIRST_MARKS)}
+    items.sort(key=lambda item: item.path not in first)  # stable: files stay whole, in order
     for item in items:
         mark = item.get_closest_marker("timeout")
         base = float(mark.args[0]) if mark and mark.args else float(

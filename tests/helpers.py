@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import socket
+import ssl
 import threading
 import time
 from collections.abc import Iterator
@@ -57,10 +58,16 @@ def encode(rgb: np.ndarray, ext: str) -> bytes:
     return buf.tobytes()
 
 
+# One TLS context for every test client: httpx builds a new one (loading the CA bundle, ~40 ms
+# of CPU) for each client otherwise, and the tests make thousands of clients for plain HTTP.
+_TLS = ssl.create_default_context()
+
+
 def client(base: str, key: str | None = None) -> httpx.Client:
     # TCP_NODELAY: httpx's sync client writes headers and body separately, and Nagle's
     # algorithm with the server's delayed ACK would add ~40 ms to every request.
-    nodelay = httpx.HTTPTransport(socket_options=[(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)])
+    nodelay = httpx.HTTPTransport(verify=_TLS, socket_options=[
+        (socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)])
     return httpx.Client(base_url=base, headers={"X-API-Key": key} if key else {},
                         timeout=PATIENCE_S, transport=nodelay)
 

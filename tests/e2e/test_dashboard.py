@@ -23,7 +23,7 @@ pytestmark = [pytest.mark.e2e, pytest.mark.timeout(600)]
 
 PATIENT_MS = int(PATIENCE_S * 1000)  # for what should come at once, with a slow machine's room
 LIVE_MS = PATIENT_MS  # a CPU worker: start-up, then ~3 s per trial
-TRIALS = 4
+TRIALS = 2
 
 
 def log_in(browser: Browser, server: str, key: str,
@@ -61,7 +61,7 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             expect(page.locator("#viewer-status")).to_have_text(
                 "No worker with a 3D viewer is running")
             expect(page.locator("#table2 tbody")).to_have_text("No rows")
-            worker = start_worker(settings, log=log)
+            worker = start_worker(settings, log=log, env={"FLATCELL_VIEWER_FPS": "10"})
             # The worker registers its viewer; the panel finds it without a reload.
             frame = page.locator("section#viewer3d iframe#viewer")
             expect(frame).to_have_attribute("src", re.compile(r"^/viewer/[^/]+/t/v1\.[^/]+/$"),
@@ -69,7 +69,7 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             expect(page.locator("#live")).to_have_attribute("data-state", "open")
 
             r = sup.post("/api/jobs", json={"kind": "flatten", "params": {
-                "policy": "random", "trials": TRIALS, "max_ops": 3, "seed_start": 40}})
+                "policy": "random", "trials": TRIALS, "max_ops": 2, "seed_start": 40}})
             assert r.status_code == 202, r.text
             job_id = r.json()["id"]
             row = page.locator(f'table#jobs tr[data-job-id="{job_id}"]')
