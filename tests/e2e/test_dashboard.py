@@ -61,7 +61,7 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             expect(page.locator("#viewer-status")).to_have_text(
                 "No worker with a 3D viewer is running")
             expect(page.locator("#table2 tbody")).to_have_text("No rows")
-            worker = start_worker(settings, log=log, env={"FLATCELL_VIEWER_FPS": "10"})
+            worker = start_worker(settings, log=log)
             # The worker registers its viewer; the panel finds it without a reload.
             frame = page.locator("section#viewer3d iframe#viewer")
             expect(frame).to_have_attribute("src", re.compile(r"^/viewer/[^/]+/t/v1\.[^/]+/$"),
