@@ -2,10 +2,13 @@
 are the starts beyond it?
 
 Per start (each tier on the paper's square, and the buckles on each other cut piece), over 30
-seeds (``--quick``: 1): initial coverage (median, range), one-operation success (coverage ≥
-95% after one press-and-pull) of a random candidate pair and of the oracle, and what a start
-and an oracle label cost. The regime is the paper's when random is poor (≤ 30%) and the oracle
-strong (≥ 85%) on the default start (buckles, square).
+seeds: initial coverage (median, range), one-operation success (coverage ≥ 95% after one
+press-and-pull) of a random candidate pair and of the oracle, and what a start and an oracle
+label cost. The regime is the paper's when random is poor (≤ 30%) and the oracle strong
+(≥ 85%) on the default start (buckles, square).
+
+``--quick`` (a smoke run): 1 seed, on two starts only: the default one and the buckles on the
+circle (another piece, with its own flat area).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from sim.states import TIERS
 
 # Each tier on the square, then the buckles on every other piece.
 STARTS = [(tier, "square") for tier in TIERS] + [("buckles", s) for s in SHAPES[1:]]
+QUICK_STARTS = [("buckles", "square"), ("buckles", "circle")]
 
 
 def start_figures(cell: SimCell, oracle: Oracle, tier: str, shape: str,
@@ -66,10 +70,11 @@ def start_figures(cell: SimCell, oracle: Oracle, tier: str, shape: str,
 
 def run(quick: bool = False) -> dict[str, Any]:
     seeds = 1 if quick else 30
+    plan = QUICK_STARTS if quick else STARTS
     cell = SimCell("I")
     oracle = Oracle(cell)
     t0 = time.perf_counter()
-    starts = [start_figures(cell, oracle, tier, shape, seeds) for tier, shape in STARTS]
+    starts = [start_figures(cell, oracle, tier, shape, seeds) for tier, shape in plan]
     cell.close()
     return {"bench": "task", "fabric": "I", "starts": starts,
             "wall_s": round(time.perf_counter() - t0, 1)}
