@@ -101,8 +101,9 @@ def _shipped(image: np.ndarray, reps: int) -> dict[str, Any]:
 
 def run(quick: bool = False) -> dict[str, Any]:
     """``quick`` (a smoke run): 5 repetitions, the 64-px networks and the paper's attention
-    network only, no training at 256 px."""
-    torch.set_num_threads(2)
+    network only, one training batch, no training at 256 px, on one thread (a smoke run shares
+    the machine: two threads' spin-waits on two busy cores cost several times the work)."""
+    torch.set_num_threads(1 if quick else 2)
     reps = 5 if quick else 50
     shipped = _shipped(_camera_image(), reps)
     sizes = (64,) if quick else (64, 96, 128)
@@ -113,7 +114,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         "shipped": shipped,
         "paper_256": {f: _networks(256, f, reps) for f in fusions},
         "networks_by_size": {str(s): {**_networks(s, "attention", reps),
-                                      **_train_rate(s, 2 if quick else 6)} for s in sizes},
+                                      **_train_rate(s, 1 if quick else 6)} for s in sizes},
         "training_256": None if quick else _train_rate(256, 2),
         "target_ms": 30,
     }
