@@ -4,13 +4,18 @@ Operations run on one simulated cell, interleaved: each seed once with the viewe
 cell's frame hook unset: what a worker with FLATCELL_VIEWER_ENABLED=false does per operation)
 and once attached as a worker attaches it (frame hook plus the decision overlays), with 0, 1 and
 5 websocket clients connected. The clients run in a separate process, as browsers would, and
-count the messages, bytes and cloth updates they receive while an attached operation runs."""
+count the messages, bytes and cloth updates they receive while an attached operation runs.
+
+8 seeds; ``--quick`` (a smoke run): 1, its start settled once and then loaded from a state
+library in a temporary folder (bit-identical: sim/cell.py), not settled again for every run."""
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import tempfile
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -71,10 +76,11 @@ def run(quick: bool = False) -> dict[str, Any]:
     from sim.cell import SimCell
     from sim.viewer import CellViewer
 
-    seeds = list(range(2 if quick else 8))
+    seeds = list(range(1 if quick else 8))
+    library = tempfile.TemporaryDirectory(prefix="flatcell-viewer-") if quick else None
     viewer = CellViewer(port=8080)  # the next free port when 8080 is taken
     url = f"ws://127.0.0.1:{viewer.port}"
-    cell = SimCell("I")
+    cell = SimCell("I", library=Path(library.name) if library else None)
     ctx = mp.get_context("spawn")
     out: dict[str, Any] = {"bench": "viewer", "fps_target": round(1.0 / viewer.period, 1),
                            "seeds": len(seeds), "clients": {}}
@@ -132,4 +138,6 @@ def run(quick: bool = False) -> dict[str, Any]:
     finally:
         cell.close()
         viewer.close()
+        if library is not None:
+            library.cleanup()
     return out
