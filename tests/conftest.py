@@ -1,7 +1,17 @@
 """Fixtures: a fresh migrated SQLite database per test (with the shipped policies registered for
 a test marked `shipped`), the real server, keys for each role."""
+# ruff: noqa: E402 - the thread settings below come before any import that loads torch or numpy
 
 from __future__ import annotations
+
+import os
+
+# One compute thread per process, in every test process and the processes they start (before
+# torch or numpy is imported): make test runs 4 test processes on 2 cores, and torch's OpenMP
+# and OpenBLAS threads spin while they wait for a core another process holds. The critic's
+# tests took 47 CPU-s with their default 2 threads beside other work, 5 CPU-s with 1.
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
 
 import shutil
 from collections.abc import Iterator
