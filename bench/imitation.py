@@ -9,6 +9,10 @@ and how far each point lands from the label (pixels and candidate spacings).
 Checkpoints: the shipped policies (models/), plus any named in
 ``FLATCELL_BENCH_CHECKPOINTS`` as ``name=path,name=path``; ``FLATCELL_BENCH_VARIANTS``
 (comma-separated names of ``VARIANTS``) runs only those decisions.
+
+``--quick`` (a smoke run): one start, the first and the last shipped policy (one without a
+critic, one with), ``QUICK_VARIANTS`` each run once, on the first of the two that has that
+decision (the critic's on the one with a critic), torch on one thread.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from flatcell.cell import SUCCESS_COVERAGE, Action
 from flatcell.config import default
@@ -47,7 +52,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 
 
-QUICK_VARIANTS = ["an_raw", "an_snapped", "pn_alone", "critic_k8"]  # one of each decision
+# --quick: one of each decision, each run once, on the first of its checkpoints that has it.
+QUICK_VARIANTS = ["an_raw", "an_snapped", "pn_alone", "critic_k8"]
 
 
 def checkpoints() -> dict[str, Path]:
@@ -77,15 +83,18 @@ def run(quick: bool = False, n: int | None = None) -> dict[str, Any]:
     nets = checkpoints()
     if quick:  # the first and the last shipped policy: one without a critic, one with
         names = list(nets)
-        nets = {k: nets[k] for k in {names[0], names[-1]}}
-    wanted = [v for v in os.environ.get("FLATCELL_BENCH_VARIANTS", "").split(",") if v] or (
-        QUICK_VARIANTS if quick else [])
+        nets = {k: nets[k] for k in dict.fromkeys([names[0], names[-1]])}
+        torch.set_num_threads(1)  # a smoke run shares the machine (the figures are no times)
+    asked = [v for v in os.environ.get("FLATCELL_BENCH_VARIANTS", "").split(",") if v]
+    once = quick and not asked  # QUICK_VARIANTS: each decision on one checkpoint
+    wanted = asked or (QUICK_VARIANTS if quick else [])
     variants = {v: o for v, o in VARIANTS.items() if not wanted or v in wanted}
     policies = {}
     for name, path in nets.items():
         critic = has_critic(path)  # read once per checkpoint, not per variant
         for v, opts in variants.items():
-            if opts["decision"] != "critic" or critic:
+            if (opts["decision"] != "critic" or critic) and not (
+                    once and any(v == done for _, done in policies)):
                 policies[(name, v)] = LearnedPolicy(path, avoid_repeats=False, **opts)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as lib:
