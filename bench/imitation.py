@@ -89,7 +89,7 @@ def run(quick: bool = False, n: int | None = None) -> dict[str, Any]:
     once = quick and not asked  # QUICK_VARIANTS: each decision on one checkpoint
     wanted = asked or (QUICK_VARIANTS if quick else [])
     variants = {v: o for v, o in VARIANTS.items() if not wanted or v in wanted}
-    policies = {}
+    policies: dict[tuple[str, str], LearnedPolicy] = {}
     for name, path in nets.items():
         critic = has_critic(path)  # read once per checkpoint, not per variant
         for v, opts in variants.items():
