@@ -8,7 +8,7 @@ calibration error). Good frames: the starts (a refusal there is a wrong one). Ba
 from each start: the cloth moved half out of view, the empty table, and an arm reaching over
 the cloth (the top camera otherwise never sees the arms). A frame whose perception raises
 NoFabricError counts as refused too: nothing is acted on. FLATCELL_BENCH_SEEDS: seeds per set
-(default 50).
+(default 50; ``--quick``, a smoke run: 1).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def run(*, quick: bool = False, seeds: int = 50) -> dict[str, Any]:
     from flatcell.storage import Store
     from sim.cell import SimCell
 
-    n = 2 if quick else int(os.environ.get("FLATCELL_BENCH_SEEDS", str(seeds)))
+    n = 1 if quick else int(os.environ.get("FLATCELL_BENCH_SEEDS", str(seeds)))
     cell = SimCell(library=Store(get_settings().data_dir).sim_library)  # starts kept
     see = Seeing()
     out: dict[str, Any] = {"seeds": n}

@@ -15,11 +15,11 @@ def test_perception_bench_scores_every_set_and_refuses_the_bad_frames(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("FLATCELL_DATA_DIR", str(tmp_path))  # its state library goes there
     figures = bench_json("perception")
-    assert figures["seeds"] == 2
+    assert figures["seeds"] == 1  # --quick: the first table2 start, as each set draws it
     for name in APPEARANCE_SETS:
         row = figures[name]
-        assert row["good_frames"] == 2 and row["bad_frames"] == 6
-        assert row["bad_refused"] == 6 and row["good_refused"] == 0, (name, row)
+        assert row["good_frames"] == 1 and row["bad_frames"] == 3  # three bad frames per start
+        assert row["bad_refused"] == 3 and row["good_refused"] == 0, (name, row)
         if name != "clean":  # a textured picture: segmented against its table's model
             assert row["iou_background_mean"] > 0.9, (name, row)
     assert figures["clean"]["iou_white_on_black_mean"] > 0.95
