@@ -122,8 +122,9 @@ def _phase(pid: int, run: Callable[[], dict[str, Any]]) -> dict[str, Any]:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
+    """20 labellers, 15 rounds (labels) each per phase; ``quick`` (a smoke run): 2 rounds."""
     labellers = 20
-    rounds = 3 if quick else 15
+    rounds = 2 if quick else 15
     n_images = labellers * rounds * 2 + 10  # two phases, each labels every image at most once
     with tempfile.TemporaryDirectory(prefix="flatcell-bench-") as tmp:
         data = Path(tmp)
@@ -157,7 +158,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             images = s.scalar(select(func.count(Image.id)))
         db.dispose()
     return {
-        "bench": "annotate", "labellers": labellers, "images": images,
+        "bench": "annotate", "labellers": labellers, "rounds": rounds, "images": images,
         "health_closed_loop_baseline": floor, "closed_loop": closed,
         "paced": {"think_s": THINK_S, **paced},
         "acknowledged": len(acked), "stored": stored,

@@ -16,10 +16,12 @@ def test_annotate_bench_prints_figures_and_loses_nothing() -> None:
                            "--quick"], capture_output=True, text=True, timeout=800)
     assert proc.returncode == 0, proc.stderr[-3000:]
     figures = json.loads(proc.stdout)
-    assert figures["acknowledged"] == figures["stored"] == 20 * 3 * 2  # labellers×rounds×phases
+    assert figures["labellers"] == 20 and figures["rounds"] == 2  # --quick
+    per_phase = 20 * 2  # each labeller labels once a round
+    assert figures["acknowledged"] == figures["stored"] == per_phase * 2  # two phases
     assert figures["lost"] == 0 and figures["doubled"] == 0
     for phase in ("closed_loop", "paced"):
-        assert figures[phase]["labels"] == 60
+        assert figures[phase]["labels"] == per_phase
         assert 0 < figures[phase]["p50_ms"] <= figures[phase]["p95_ms"]
         assert figures[phase]["api_cpu_ms_per_label"] > 0  # the server's own time, per label
 
