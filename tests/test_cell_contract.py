@@ -30,6 +30,8 @@ from real.charuco import calibrate_table
 from sim.charuco import DEFAULT_BOARD, render_board
 from worker.cells import CELLS, make_cell
 
+pytestmark = pytest.mark.heavy
+
 SEED = 5002
 
 

@@ -26,6 +26,8 @@ from tests.helpers import client, fabric_png, running_server
 from tests.memory import MIB, peak, reset_peak, rss
 from tests.pngs import big_fabric_png, bomb_png
 
+pytestmark = pytest.mark.heavy
+
 BOUNDARY = "flatcell-test-boundary"
 
 

@@ -23,6 +23,8 @@ from tests.helpers import encode
 from tests.memory import MIB, decode_peak
 from tests.pngs import bomb_png, chunk, fabric_jpeg, repeated_png, write_png
 
+pytestmark = pytest.mark.heavy
+
 LIMITS = dict(max_bytes=50_000_000, max_pixels=40_000_000, min_side=8)
 RNG = np.random.default_rng(7)
 H, W = 45, 61  # odd sizes: partial Adam7 blocks, partial reduction boxes

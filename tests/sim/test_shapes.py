@@ -15,6 +15,8 @@ from sim.scene import SceneConfig
 from sim.shapes import SHAPES, piece
 from sim.states import COVERAGE_WINDOW
 
+pytestmark = pytest.mark.heavy
+
 
 @pytest.mark.parametrize("name", SHAPES)
 def test_each_piece_is_one_cloth_of_its_area(name: str) -> None:

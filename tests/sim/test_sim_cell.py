@@ -15,6 +15,8 @@ from sim.cell import OperationConfig, SimCell
 from sim.oracle import Oracle
 from sim.states import VERTEX_RADIUS_M, Band, buckle
 
+pytestmark = pytest.mark.heavy
+
 
 def coverage(cell: SimCell, image: np.ndarray) -> float:
     return segment(image).coverage(cell.full_area_px)

@@ -23,6 +23,8 @@ from sim.replay import Frame, ReplayRecorder, interpolate, load_frames
 from sim.viewer import OVERLAY_Z, CellViewer, ReplayClip, _Player
 from tests.helpers import PATIENCE_S
 
+pytestmark = pytest.mark.heavy
+
 
 @pytest.fixture(scope="module")
 def viewer() -> Iterator[CellViewer]:

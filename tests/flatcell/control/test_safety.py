@@ -22,6 +22,8 @@ from flatcell.control.safety import (
 from flatcell.perception import perceive
 from sim.cell import OperationConfig, SimCell
 
+pytestmark = pytest.mark.heavy
+
 
 @pytest.fixture(scope="module")
 def cell() -> Iterator[SimCell]:
