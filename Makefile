@@ -9,7 +9,7 @@ FE_SRC   := $(wildcard frontend/src/*.ts frontend/src/*.css) frontend/index.html
 
 export MUJOCO_GL ?= egl
 
-.PHONY: setup run test test-py test-fe lint docs browser postgres migrate build clean fuzz api-types api-types-check
+.PHONY: setup run test checks test-py test-fe lint docs browser postgres migrate build clean fuzz api-types api-types-check
 
 setup: $(PY_STAMP) $(FE_BUILD)
 
@@ -87,7 +87,12 @@ lint: $(PY_STAMP)
 docs: $(PY_STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
-test: lint api-types-check docs test-fe test-py
+# The checks run two at a time (mypy alone takes 40 s of one core), then the tests.
+checks: setup
+	$(MAKE) --no-print-directory -j2 --output-sync=target lint api-types-check docs test-fe
+
+test: checks
+	$(MAKE) --no-print-directory test-py
 
 # The hostile probe's settings for the API fuzz test (make test runs a smaller budget):
 # 200 cases per operation and phase, 200 stateful scenarios per role. docs/api-limits.md
