@@ -13,7 +13,10 @@ import os
 for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
+import json
+import resource
 import shutil
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +54,31 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.config.getini("timeout") or 0)
         if base > 0:
             item.add_marker(pytest.mark.timeout(base * TIMEOUT_FACTOR), append=False)
+
+
+# FLATCELL_TEST_CPU=FILE: each test's CPU-seconds, its process's and its finished children's
+# (workers, CLI runs, benches), appended to FILE as one JSON line a test (docs/testing.md).
+CPU_REPORT = os.environ.get("FLATCELL_TEST_CPU")
+
+
+def _cpu_s() -> tuple[float, float]:
+    own, children = (resource.getrusage(w) for w in (resource.RUSAGE_SELF,
+                                                       resource.RUSAGE_CHILDREN))
+    return own.ru_utime + own.ru_stime, children.ru_utime + children.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item) -> Iterator[None]:
+    if not CPU_REPORT:
+        yield
+        return
+    (own, children), start = _cpu_s(), time.monotonic()
+    yield
+    own_after, children_after = _cpu_s()
+    with open(CPU_REPORT, "a") as out:
+        out.write(json.dumps({"id": item.nodeid, "self": round(own_after - own, 2),
+                              "children": round(children_after - children, 2),
+                              "wall": round(time.monotonic() - start, 2)}) + "\n")
 
 
 @pytest.fixture(scope="session")
