@@ -6,6 +6,9 @@ Each database: a fresh data folder (and a throwaway PostgreSQL server), the same
 labelling queue, `flatcell serve` and `flatcell worker` as processes of their own, and the users
 (bench/load_users.py) in a third. Reports p50/p95 per request kind, counts and errors, then
 checks the database: every acknowledged label and every created job stored.
+
+``--quick`` (a smoke run): 10 s on SQLite, with 5 demonstrators, 3 supervisors and one REST
+client: every kind of user and request, a smaller crowd.
 """
 
 from __future__ import annotations
@@ -37,7 +40,8 @@ from flatcell.storage import Store
 from flatcell.synth import synth_fabric
 
 USERS = {"demonstrator": 20, "supervisor": 10, "client": 5}
-LABELS_PER_S = 20 / 1.25  # 20 people each looking 0.5–2 s at an image, requests aside
+QUICK_USERS = {"demonstrator": 5, "supervisor": 3, "client": 1}
+LOOK_MEAN_S = 1.25  # each person looks 0.5–2 s at an image: labels per second, requests aside
 
 
 @contextmanager
@@ -108,7 +112,7 @@ def _figures(raw: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_on(database: str, database_url: str | None, data: Path, pngs: list[bytes],
-           duration_s: float) -> dict[str, Any]:
+           duration_s: float, users: dict[str, int]) -> dict[str, Any]:
     data.mkdir()
     settings = (Settings(data_dir=data, database_url=database_url, _env_file=None)
                 if database_url else Settings(data_dir=data, _env_file=None))
@@ -119,7 +123,7 @@ def run_on(database: str, database_url: str | None, data: Path, pngs: list[bytes
         for png in pngs:
             ingest(s, store, png, settings, source="synthetic")
         keys = {role: [create_key(s, f"{role}-{i}", role)[1] for i in range(n)]
-                for role, n in USERS.items()}
+                for role, n in users.items()}  # one user of the role per key
         warm_key = create_key(s, "bench-warm-up", "client")[1]
     with api_process(data, database_url=database_url) as base, _worker(settings):
         _warm_up(base, warm_key, settings)
@@ -168,7 +172,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     if not set(databases) <= {"sqlite", "postgresql"}:
         raise ValueError(f"FLATCELL_BENCH_LOAD_DATABASES: sqlite and/or postgresql, not "
                          f"{databases}")
-    n_images = int(LABELS_PER_S * duration_s * 1.5) + 50
+    users = QUICK_USERS if quick else USERS
+    n_images = int(users["demonstrator"] / LOOK_MEAN_S * duration_s * 1.5) + 50
     pngs = [encode_png(synth_fabric(i).image) for i in range(n_images)]
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="flatcell-load-") as tmp:
@@ -176,11 +181,12 @@ def run(quick: bool = False) -> dict[str, Any]:
         root.chmod(0o755)  # the PostgreSQL server runs as postgres when we are root
         for name in databases:
             if name == "sqlite":
-                results[name] = run_on("sqlite (WAL)", None, root / name, pngs, duration_s)
+                results[name] = run_on("sqlite (WAL)", None, root / name, pngs, duration_s,
+                                       users)
             else:
                 with _postgres(root / "pg") as url:
                     results[name] = run_on("postgresql (throwaway, fsync off)", url,
-                                           root / name, pngs, duration_s)
-    return {"bench": "load", "duration_s": duration_s, "users": USERS, "images": n_images,
+                                           root / name, pngs, duration_s, users)
+    return {"bench": "load", "duration_s": duration_s, "users": users, "images": n_images,
             "workers": 1, **results,
             "errors": sum(r["errors"] for r in results.values())}

@@ -15,6 +15,7 @@ and the side figures (events received, job turnaround).
   Idempotency-Key), follow the Location every second until it finishes, a pause.
 - A probe: GET /api/health twice a second.
 Every request counts, from the first user's arrival (all arrive within 4 s, then wait a moment).
+One user of each role per key in the config (bench/load.py: 20, 10 and 5; fewer in a quick run).
 """
 
 from __future__ import annotations
@@ -230,6 +231,8 @@ class Client(_Keyed, FastHttpUser):
 
 def main(config_path: str) -> None:
     CONFIG.update(json.loads(Path(config_path).read_text()))
+    for keyed in (Demonstrator, Supervisor, Client):
+        keyed.fixed_count = len(CONFIG["keys"][keyed.role])
     classes: list[type[Any]] = [Demonstrator, Supervisor, Client, Probe]
     env = Environment(user_classes=classes, host=CONFIG["host"], events=events,
                       catch_exceptions=True)

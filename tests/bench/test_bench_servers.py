@@ -38,7 +38,8 @@ LOAD_KINDS = {
 
 
 def test_load_bench_mixes_every_user_kind_without_an_error() -> None:
-    """10 s of the mix on SQLite, a worker running the clients' jobs."""
+    """10 s of the mix on SQLite (--quick: a smaller crowd, every kind of user in it), a worker
+    running the client's jobs."""
     figures = bench_json("load")
     assert set(figures) >= {"sqlite"} and "postgresql" not in figures  # --quick: SQLite only
     run = figures["sqlite"]
