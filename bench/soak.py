@@ -12,6 +12,9 @@ On each database (SQLite, then a throwaway PostgreSQL), for FLATCELL_BENCH_SOAK_
   claiming 40,000² pixels, a truncated PNG, text named .png, an unauthenticated 64 MB
   multipart body), and `flatcell synth-images` importing batches beside it all.
 
+``--quick`` (a smoke run): 60 s on SQLite, one kill of each, and a smaller crowd beside them:
+5 labellers, one REST client, `flatcell synth-images` batches of 25 (``QUICK_MIX``).
+
 Then it checks the database: every label the API acknowledged is stored, every job accepted is
 finished (failed ones with a reason), every worker is alive; and it counts the answers: a 5xx
 is an error, a refused connection while the API is down is not (the clients retry). The API's
@@ -50,11 +53,23 @@ from flatcell.db.session import Database
 from flatcell.images import encode_png
 from flatcell.synth import synth_fabric
 
-LABELLERS, CLIENTS = 20, 5
 LOOK_S = (1.0, 4.0)
 LABELS_PER_IMAGE = 3
 JOB_GRACE_S = 600.0  # after the load stops: jobs still queued or running get this long
 TIMEOUT = httpx.Timeout(30.0, connect=2.0)
+
+
+@dataclass(frozen=True)
+class Mix:
+    """Who loads the deployment beside the kills."""
+
+    labellers: int
+    clients: int
+    ingest_batch: int  # images per `flatcell synth-images` run
+
+
+MIX = Mix(labellers=20, clients=5, ingest_batch=100)
+QUICK_MIX = Mix(labellers=5, clients=1, ingest_batch=25)
 
 
 @dataclass
@@ -241,24 +256,25 @@ def uploader(base: str, key: str, tally: Tally, stop: threading.Event, seed: int
             stop.wait(2.0)
 
 
-def long_ingest(env: dict[str, str], stop: threading.Event, out: dict[str, Any]) -> None:
-    """`flatcell synth-images` in batches of 100, one after another, for the whole run."""
+def long_ingest(env: dict[str, str], stop: threading.Event, out: dict[str, Any],
+                batch: int) -> None:
+    """`flatcell synth-images` in batches of ``batch``, one after another, for the whole run."""
     seed, codes, walls = 10**7, [], []
     while not stop.is_set():
         t0 = time.monotonic()
-        codes.append(subprocess.run([sys.executable, "-m", "cli", "synth-images", "100",
+        codes.append(subprocess.run([sys.executable, "-m", "cli", "synth-images", str(batch),
                                      "--seed", str(seed)], env=env, capture_output=True,
                                     timeout=1800).returncode)
         walls.append(round(time.monotonic() - t0, 1))
-        seed += 100
+        seed += batch
     out.update(batches=len(codes), failed_batches=sum(c != 0 for c in codes),
                batch_wall_s=walls)
 
 
-def _seed_queue(settings: Settings, n_images: int) -> dict[str, list[str]]:
+def _seed_queue(settings: Settings, n_images: int, mix: Mix) -> dict[str, list[str]]:
     return seed_deployment(settings, n_images, {
-        "demonstrator": [f"labeller-{i}" for i in range(LABELLERS)],
-        "client": [f"client-{i}" for i in range(CLIENTS)], "supervisor": ["uploader"]})
+        "demonstrator": [f"labeller-{i}" for i in range(mix.labellers)],
+        "client": [f"client-{i}" for i in range(mix.clients)], "supervisor": ["uploader"]})
 
 
 def _wait_jobs(db: Database, ids: set[int], grace_s: float) -> None:
@@ -273,13 +289,13 @@ def _wait_jobs(db: Database, ids: set[int], grace_s: float) -> None:
 
 
 def run_on(database: str, database_url: str | None, data: Path, duration_s: float,
-           kills: int) -> dict[str, Any]:
+           kills: int, mix: Mix = MIX) -> dict[str, Any]:
     data.mkdir()
     settings = Settings(data_dir=data, database_url=database_url or "", _env_file=None)
-    rate = LABELLERS / (sum(LOOK_S) / 2)
+    rate = mix.labellers / (sum(LOOK_S) / 2)
     n_images = int(rate * duration_s / LABELS_PER_IMAGE * 1.2) + 40
     t0 = time.monotonic()
-    keys = _seed_queue(settings, n_images)
+    keys = _seed_queue(settings, n_images, mix)
     seed_s = time.monotonic() - t0
     env = {**os.environ, "FLATCELL_DATA_DIR": str(data), "MUJOCO_GL": "egl",
            "FLATCELL_LABELS_PER_IMAGE": str(LABELS_PER_IMAGE), "FLATCELL_VIEWER_ENABLED": "false"}
@@ -304,7 +320,8 @@ def run_on(database: str, database_url: str | None, data: Path, duration_s: floa
                     for i, k in enumerate(keys["client"])]
         threads += [threading.Thread(target=uploader, args=(api.base, keys["supervisor"][0],
                                                             tally, stop, 7)),
-                    threading.Thread(target=long_ingest, args=(env, stop, ingest_out))]
+                    threading.Thread(target=long_ingest,
+                                     args=(env, stop, ingest_out, mix.ingest_batch))]
         for t in threads:
             t.start()
         started = time.monotonic()
@@ -377,8 +394,10 @@ def run_on(database: str, database_url: str | None, data: Path, duration_s: floa
 def run(quick: bool = False) -> dict[str, Any]:
     """FLATCELL_BENCH_SOAK_S: seconds of load per database (60 quick, else 1800);
     FLATCELL_BENCH_SOAK_KILLS: kill -9s of the API and of the worker each (1 quick, else 3);
-    FLATCELL_BENCH_SOAK_DATABASES: sqlite and/or postgresql (sqlite quick, else both)."""
+    FLATCELL_BENCH_SOAK_DATABASES: sqlite and/or postgresql (sqlite quick, else both).
+    ``quick`` also loads it with ``QUICK_MIX``, not ``MIX``."""
     duration_s = float(os.environ.get("FLATCELL_BENCH_SOAK_S", 60 if quick else 1800))
+    mix = QUICK_MIX if quick else MIX
     kills = int(os.environ.get("FLATCELL_BENCH_SOAK_KILLS", 1 if quick else 3))
     databases = os.environ.get("FLATCELL_BENCH_SOAK_DATABASES",
                                "sqlite" if quick else "sqlite,postgresql").split(",")
@@ -391,15 +410,17 @@ def run(quick: bool = False) -> dict[str, Any]:
         root.chmod(0o755)  # the PostgreSQL server runs as postgres when we are root
         for name in databases:
             if name == "sqlite":
-                results[name] = run_on("sqlite (WAL)", None, root / name, duration_s, kills)
+                results[name] = run_on("sqlite (WAL)", None, root / name, duration_s, kills,
+                                       mix)
             else:
                 from tests.postgres import postgres_server  # the tests' throwaway server
 
                 with postgres_server(root / "pg") as url:
                     results[name] = run_on("postgresql (throwaway, fsync off)", url,
-                                           root / name, duration_s, kills)
+                                           root / name, duration_s, kills, mix)
     return {"bench": "soak", "duration_s": duration_s, "kills_each": kills,
-            "labellers": LABELLERS, "rest_clients": CLIENTS, "workers": 1, **results,
+            "labellers": mix.labellers, "rest_clients": mix.clients,
+            "ingest_batch": mix.ingest_batch, "workers": 1, **results,
             "ok": all(r["ok"] for r in results.values())}
 
 

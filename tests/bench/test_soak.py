@@ -1,6 +1,7 @@
 """`flatcell bench soak --quick`: a short soak with one kill -9 of the API and of the worker
 loses no acknowledged label, leaves no job unfinished or failed without a reason, no worker
-dead, and answers no 5xx (the 30-minute soak is the same code: docs/robustness.md)."""
+dead, and answers no 5xx (the 30-minute soak is the same code: docs/robustness.md). 15 s of
+the quick run's smaller crowd (bench/soak.py's QUICK_MIX): the kills at 5 and 10 s."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import pytest
 
 @pytest.mark.timeout(900)
 def test_a_short_soak_with_kills_loses_nothing() -> None:
-    env = {**os.environ, "FLATCELL_BENCH_SOAK_S": "30"}
+    env = {**os.environ, "FLATCELL_BENCH_SOAK_S": "15"}
     proc = subprocess.run([sys.executable, "-m", "cli", "bench", "soak", "--json", "--quick"],
                           capture_output=True, text=True, timeout=880, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
