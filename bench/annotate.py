@@ -122,8 +122,9 @@ def _phase(pid: int, run: Callable[[], dict[str, Any]]) -> dict[str, Any]:
 
 
 def run(quick: bool = False) -> dict[str, Any]:
-    """20 labellers, 15 rounds (labels) each per phase; ``quick`` (a smoke run): 2 rounds."""
-    labellers = 20
+    """20 labellers, 15 rounds (labels) each per phase; ``quick`` (a smoke run): 10 labellers,
+    2 rounds."""
+    labellers = 10 if quick else 20
     rounds = 2 if quick else 15
     n_images = labellers * rounds * 2 + 10  # two phases, each labels every image at most once
     with tempfile.TemporaryDirectory(prefix="flatcell-bench-") as tmp:

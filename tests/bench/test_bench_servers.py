@@ -16,8 +16,8 @@ def test_annotate_bench_prints_figures_and_loses_nothing() -> None:
                            "--quick"], capture_output=True, text=True, timeout=800)
     assert proc.returncode == 0, proc.stderr[-3000:]
     figures = json.loads(proc.stdout)
-    assert figures["labellers"] == 20 and figures["rounds"] == 2  # --quick
-    per_phase = 20 * 2  # each labeller labels once a round
+    assert figures["labellers"] == 10 and figures["rounds"] == 2  # --quick
+    per_phase = 10 * 2  # each labeller labels once a round
     assert figures["acknowledged"] == figures["stored"] == per_phase * 2  # two phases
     assert figures["lost"] == 0 and figures["doubled"] == 0
     for phase in ("closed_loop", "paced"):
