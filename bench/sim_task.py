@@ -7,8 +7,7 @@ press-and-pull) of a random candidate pair and of the oracle, and what a start a
 label cost. The regime is the paper's when random is poor (≤ 30%) and the oracle strong
 (≥ 85%) on the default start (buckles, square).
 
-``--quick`` (a smoke run): 1 seed, on two starts only: the default one and the buckles on the
-circle (another piece, with its own flat area).
+``--quick`` (a smoke run): 1 seed, on the default start only.
 """
 
 from __future__ import annotations
@@ -27,7 +26,7 @@ from sim.states import TIERS
 
 # Each tier on the square, then the buckles on every other piece.
 STARTS = [(tier, "square") for tier in TIERS] + [("buckles", s) for s in SHAPES[1:]]
-QUICK_STARTS = [("buckles", "square"), ("buckles", "circle")]
+QUICK_STARTS = [("buckles", "square")]
 
 
 def start_figures(cell: SimCell, oracle: Oracle, tier: str, shape: str,

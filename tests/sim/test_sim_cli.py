@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import subprocess
 import sys
@@ -42,19 +41,15 @@ def test_demo_refuses_unknown_fabric_and_policy(tmp_path: Path) -> None:
 
 
 def test_task_bench_reports_the_regime() -> None:
-    """--quick: the default start and the buckles on the circle, one seed each (the other
-    pieces' flat areas and starts, and the crumpled tier's, are tests/sim/test_shapes.py's)."""
+    """--quick: one seed of the default start (the other starts' pieces, flat areas and
+    coverage windows are tests/sim/test_shapes.py's)."""
     proc = flatcell("bench", "task", "--json", "--quick")
     assert proc.returncode == 0, proc.stderr[-2000:]
     figures = json.loads(proc.stdout)
-    starts = {(t["tier"], t["shape"]): t for t in figures["starts"]}
-    assert set(starts) == {("buckles", "square"), ("buckles", "circle")}
-    for t in starts.values():
-        assert t["seeds"] == 1
-        assert 0.6 <= t["initial_coverage"]["median"] <= 0.92
-        assert 0.0 <= t["random_one_op_success"] <= 1.0
-        assert 0.0 <= t["oracle_one_op_success"] <= 1.0
-        assert 0.3 < t["oracle_median_coverage_after"] <= 1.05
-    # Each piece its own flat area: the circle's is π·0.19² m² to the square's 0.35².
-    square, circle = (starts[("buckles", s)]["full_area_px"] for s in ("square", "circle"))
-    assert circle / square == pytest.approx(math.pi * 0.19**2 / 0.35**2, rel=0.05)
+    [t] = figures["starts"]
+    assert (t["tier"], t["shape"], t["seeds"]) == ("buckles", "square", 1)
+    assert 0.6 <= t["initial_coverage"]["median"] <= 0.92
+    assert 0.0 <= t["random_one_op_success"] <= 1.0
+    assert 0.0 <= t["oracle_one_op_success"] <= 1.0
+    assert 0.3 < t["oracle_median_coverage_after"] <= 1.05
+    assert t["full_area_px"] > 0 and t["oracle_label_s"]["mean"] > 0
