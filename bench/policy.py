@@ -35,7 +35,7 @@ def _times_ms(fn: Callable[[], object], reps: int, warmup: int = 3) -> dict[str,
             "p90_ms": round(float(np.percentile(times, 90)), 1)}
 
 
-def _networks(size: int, fusion: Fusion, reps: int) -> dict[str, float]:
+def _networks(size: int, fusion: Fusion, reps: int, warmup: int) -> dict[str, float]:
     # Module.to takes memory_format; torch's overloads do not list it.
     pn = ProposalNet(width=16).eval().to(
         memory_format=torch.channels_last)  # type: ignore[call-overload]
@@ -49,7 +49,7 @@ def _networks(size: int, fusion: Fusion, reps: int) -> dict[str, float]:
     def decide() -> None:
         an(x, pn(x, c), m)
 
-    return _times_ms(decide, reps)
+    return _times_ms(decide, reps, warmup)
 
 
 def _train_rate(size: int, batches: int) -> dict[str, float]:
@@ -83,7 +83,7 @@ def _camera_image() -> np.ndarray:
         cell.close()
 
 
-def _shipped(image: np.ndarray, reps: int) -> dict[str, Any]:
+def _shipped(image: np.ndarray, reps: int, warmup: int) -> dict[str, Any]:
     found = [s for s in SHIPPED if s.path.exists()]
     if not found:
         return {}
@@ -93,27 +93,29 @@ def _shipped(image: np.ndarray, reps: int) -> dict[str, Any]:
     seen = perceive(image, full_area_px=16384)
     return {"policy": found[0].policy_name, "image_size": cfg.image_size,
             "crop_side": cfg.crop_side, "decision": policy.decision,
-            "whole": _times_ms(lambda: policy.act(perceive(image, full_area_px=16384), rng), reps),
-            "perception": _times_ms(lambda: perceive(image, full_area_px=16384), reps),
-            "pn_and_an": _times_ms(lambda: policy.predict(seen), reps),
-            "pn_only": _times_ms(lambda: policy.predict(seen, action=False), reps)}
+            "whole": _times_ms(lambda: policy.act(perceive(image, full_area_px=16384), rng), reps,
+                               warmup),
+            "perception": _times_ms(lambda: perceive(image, full_area_px=16384), reps, warmup),
+            "pn_and_an": _times_ms(lambda: policy.predict(seen), reps, warmup),
+            "pn_only": _times_ms(lambda: policy.predict(seen, action=False), reps, warmup)}
 
 
 def run(quick: bool = False) -> dict[str, Any]:
-    """``quick`` (a smoke run): 5 repetitions, the 64-px networks and the paper's attention
-    network only, one training batch, no training at 256 px, on one thread (a smoke run shares
-    the machine: two threads' spin-waits on two busy cores cost several times the work)."""
+    """``quick`` (a smoke run): 3 repetitions after one warm-up (not 50 after 3), the 64-px
+    networks and the paper's attention network only, one training batch, no training at 256 px,
+    on one thread (a smoke run shares the machine: two threads' spin-waits on two busy cores
+    cost several times the work)."""
     torch.set_num_threads(1 if quick else 2)
-    reps = 5 if quick else 50
-    shipped = _shipped(_camera_image(), reps)
+    reps, warmup = (3, 1) if quick else (50, 3)
+    shipped = _shipped(_camera_image(), reps, warmup)
     sizes = (64,) if quick else (64, 96, 128)
     fusions: tuple[Fusion, ...] = ("attention",) if quick else ("attention", "gating")
     return {
         "bench": "policy", "threads": torch.get_num_threads(),
         "shipped_decision_median_ms": shipped["whole"]["median_ms"] if shipped else None,
         "shipped": shipped,
-        "paper_256": {f: _networks(256, f, reps) for f in fusions},
-        "networks_by_size": {str(s): {**_networks(s, "attention", reps),
+        "paper_256": {f: _networks(256, f, reps, warmup) for f in fusions},
+        "networks_by_size": {str(s): {**_networks(s, "attention", reps, warmup),
                                       **_train_rate(s, 1 if quick else 6)} for s in sizes},
         "training_256": None if quick else _train_rate(256, 2),
         "target_ms": 30,
