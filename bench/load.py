@@ -173,7 +173,9 @@ def run(quick: bool = False) -> dict[str, Any]:
         raise ValueError(f"FLATCELL_BENCH_LOAD_DATABASES: sqlite and/or postgresql, not "
                          f"{databases}")
     users = QUICK_USERS if quick else USERS
-    n_images = int(users["demonstrator"] / LOOK_MEAN_S * duration_s * 1.5) + 50
+    # Half as many again as they can label, and 2.5 more per demonstrator (50 for the full 20).
+    n_images = (int(users["demonstrator"] / LOOK_MEAN_S * duration_s * 1.5)
+                + 5 * users["demonstrator"] // 2)
     pngs = [encode_png(synth_fabric(i).image) for i in range(n_images)]
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory(prefix="flatcell-load-") as tmp:
