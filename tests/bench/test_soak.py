@@ -1,7 +1,7 @@
 """`flatcell bench soak --quick`: a short soak with one kill -9 of the API and of the worker
 loses no acknowledged label, leaves no job unfinished or failed without a reason, no worker
 dead, and answers no 5xx (the 30-minute soak is the same code: docs/robustness.md). 15 s of
-the quick run's smaller crowd (bench/soak.py's QUICK_MIX): the kills at 5 and 10 s."""
+the quick run's smaller crowd (bench/soak.py's QUICK_MIX), the kills planned at 5 and 10 s."""
 
 from __future__ import annotations
 
