@@ -35,11 +35,15 @@ def run_job(settings: Settings, db: Database, kind: str, params: dict) -> int:
 
 def start_worker(settings: Settings, *, lease_s: float = 2.0, once: bool = False,
                  log: Path | None = None, data_dir: Path | None = None,
-                 env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
+                 env: dict[str, str] | None = None,
+                 viewer: bool = True) -> subprocess.Popen[bytes]:
     """A worker on the settings' database; with ``data_dir``, a worker of another host (its own
-    data dir, the same database); ``env``: more settings."""
+    data dir, the same database); ``env``: more settings. ``viewer=False``: without its 3-D
+    viewer (a viser server fed the cell's frames: CPU-seconds that a test of something else
+    need not spend)."""
     env = {**os.environ, "FLATCELL_DATA_DIR": str(data_dir or settings.data_dir),
-           "MUJOCO_GL": "egl", **(env or {})}
+           "MUJOCO_GL": "egl", **({} if viewer else {"FLATCELL_VIEWER_ENABLED": "false"}),
+           **(env or {})}
     env.pop("FLATCELL_DATABASE_URL", None)
     if data_dir is not None:
         env["FLATCELL_DATABASE_URL"] = settings.database_url

@@ -17,7 +17,7 @@ pytestmark = pytest.mark.timeout(600)
 
 def test_a_wood_floor_evaluation_refuses_the_old_pipeline_and_acts_with_the_new(  # type: ignore[no-untyped-def]
         server: str, keys, settings: Settings, tmp_path: Path) -> None:
-    worker = start_worker(settings, log=tmp_path / "worker.log")
+    worker = start_worker(settings, log=tmp_path / "worker.log", viewer=False)
     try:
         with client(server, keys.client) as c:
             jobs = {}

@@ -23,16 +23,18 @@ IL = "learned/il@1"
 @pytest.mark.shipped
 def test_branches_are_stored_undone_and_become_tuples_of_their_state(
         settings: Settings, db: Database) -> None:
-    common = {"policy": IL, "trials": 2, "max_ops": 2, "seed_start": 740,
+    # One trial of two steps: the second step shows the trial went on from its own state.
+    common = {"policy": IL, "trials": 1, "max_ops": 2, "seed_start": 740,
               "explore_fraction": 0.0}
     plain = run_job(settings, db, "collect", common)
-    branched = run_job(settings, db, "collect", {**common, "branches": 3})
+    branched = run_job(settings, db, "collect", {**common, "branches": 2})
     store = Store(settings.data_dir)
     with db.session() as s:
         def steps(job: int) -> list[Step]:
             return list(s.scalars(select(Step).join(Trial).where(Trial.job_id == job)
                                   .order_by(Trial.index, Step.index)))
         without, with_ = steps(plain), steps(branched)
+        assert len(with_) == 2
         # The trial went on with its own pair from its own state: branching changed nothing.
         assert [(st.action_px, st.coverage_after) for st in without] == \
             [(st.action_px, st.coverage_after) for st in with_]
@@ -48,8 +50,8 @@ def test_branches_are_stored_undone_and_become_tuples_of_their_state(
             right = {tuple(p) for p in seen.candidates.right.tolist()}
             mine = by_step[(st.trial_id, st.index)]
             pairs = {tuple(b.action_px) for b in mine}
-            # Three distinct candidate pairs, none the step's own, each with its outcome.
-            assert len(mine) == 3 and len(pairs) == 3 and tuple(st.action_px) not in pairs
+            # Two distinct candidate pairs, none the step's own, each with its outcome.
+            assert len(mine) == 2 and len(pairs) == 2 and tuple(st.action_px) not in pairs
             for b in mine:
                 assert tuple(b.action_px[:2]) in left and tuple(b.action_px[2:]) in right
                 assert np.allclose(np.subtract(b.action_px, st.action_px), b.noise_px)

@@ -32,14 +32,14 @@ def read_events(client: httpx.Client, url: str) -> list[tuple[str, dict]]:
     return events
 
 
-def test_evaluate_random_and_wrinkle_on_three_seeds(server: str, keys, settings: Settings,  # type: ignore[no-untyped-def]
+def test_evaluate_random_and_wrinkle_on_two_seeds(server: str, keys, settings: Settings,  # type: ignore[no-untyped-def]
                                                      tmp_path: Path) -> None:
-    worker = start_worker(settings, log=tmp_path / "worker.log")
+    worker = start_worker(settings, log=tmp_path / "worker.log", viewer=False)
     try:
         with httpx.Client(base_url=server, headers={"X-API-Key": keys.client},
                           timeout=PATIENCE_S) as c:
             body = {"kind": "evaluate", "params": {"policies": ["random", "wrinkle"],
-                                                   "seeds": 3, "max_ops": 2}}
+                                                   "seeds": 2, "max_ops": 1}}
             r = c.post("/api/jobs", json=body, headers={"Idempotency-Key": "e2e-eval"})
             assert r.status_code == 202
             events = read_events(c, r.headers["location"] + "/events")
@@ -53,16 +53,16 @@ def test_evaluate_random_and_wrinkle_on_three_seeds(server: str, keys, settings:
     assert kinds[-1] == "end" and events[-1][1]["status"] == "succeeded", \
         (tmp_path / "worker.log").read_text()[-3000:]
     progress = [e["done"] for n, e in events if n == "progress"]
-    assert progress == sorted(progress) and progress[-1] == 6  # 2 policies × 3 seeds
+    assert progress == sorted(progress) and progress[-1] == 4  # 2 policies × 2 seeds
     assert kinds.count("step") == sum(t["operations"] for t in trials["data"])
     assert png.status_code == 200 and png.headers["content-type"] == "image/png"
-    assert trials["count"] == 6
+    assert trials["count"] == 4
     by_policy = {row["policy"]: row for row in rows["data"]}
     assert set(by_policy) == {"random", "wrinkle"}
     for row in by_policy.values():
-        assert row["trials"] == 3 and row["fabric"] == "I" and row["seed_list"] == "table2"
+        assert row["trials"] == 2 and row["fabric"] == "I" and row["seed_list"] == "table2"
         assert 0.0 <= row["one_op_success_rate"] <= row["final_success_rate"] <= 1.0
-        assert 1 <= row["min_operations"] <= row["mean_operations"] <= row["max_operations"] <= 2
-    # Paired: both policies saw the same three starts.
+        assert row["min_operations"] == row["mean_operations"] == row["max_operations"] == 1
+    # Paired: both policies saw the same two starts.
     seeds = {p: sorted(t["seed"] for t in trials["data"] if t["policy"] == p) for p in by_policy}
-    assert seeds["random"] == seeds["wrinkle"] == [5000, 5001, 5002]
+    assert seeds["random"] == seeds["wrinkle"] == [5000, 5001]

@@ -22,6 +22,11 @@ def submit(db: Database, kind: str, shard_trials: int, **params: object) -> int:
         return create_job(s, kind, params, created_by=None, shard_trials=shard_trials)[0].id
 
 
+def quiet(settings: Settings) -> Settings:
+    """Without the worker's 3-D viewer, which these tests do not look at."""
+    return settings.model_copy(update={"viewer_enabled": False})
+
+
 def trials_of(db: Database, job_id: int) -> list[tuple[int, str, int, bool | None, int]]:
     with db.session() as s:
         return [(t.index, t.policy, t.seed, t.success, t.operations) for t in s.scalars(
@@ -48,11 +53,12 @@ def test_a_job_of_more_trials_than_a_shard_is_queued_as_shards(db: Database) -> 
 
 def test_two_workers_share_an_evaluation_and_it_reads_as_if_one_had_run_it(
         settings: Settings, db: Database, tmp_path: Path) -> None:
-    params = {"policies": ["random", "wrinkle"], "seed_list": "table2", "seeds": 3, "max_ops": 2}
+    params = {"policies": ["random", "wrinkle"], "seed_list": "table2", "seeds": 2, "max_ops": 1}
     whole = submit(db, "evaluate", 0, **params)
-    Worker(settings, lease_s=5).run(max_jobs=1, exit_when_idle=True)
-    sharded = submit(db, "evaluate", 2, **params)
-    workers = [start_worker(settings, once=True, log=tmp_path / f"w{i}.log") for i in range(2)]
+    Worker(quiet(settings), lease_s=5).run(max_jobs=1, exit_when_idle=True)
+    sharded = submit(db, "evaluate", 1, **params)  # a shard per trial
+    workers = [start_worker(settings, once=True, log=tmp_path / f"w{i}.log", viewer=False)
+               for i in range(2)]
     try:
         for w in workers:
             w.wait(timeout=200)
@@ -63,14 +69,14 @@ def test_two_workers_share_an_evaluation_and_it_reads_as_if_one_had_run_it(
         a, b = s.get(Job, whole), s.get(Job, sharded)
         assert a is not None and b is not None
         assert b.status == JobStatus.succeeded, (tmp_path / "w0.log").read_text()[-2000:]
-        assert b.shards == 3 and (b.progress_done, b.progress_total) == (6, 6)
+        assert b.shards == 4 and (b.progress_done, b.progress_total) == (4, 4)
         assert b.result == {"rows": [{**r} for r in a.result["rows"]]}  # type: ignore[index]
         rows = {(r.policy, r.trials, r.final_success_rate, r.mean_operations)
                 for r in s.scalars(select(EvaluationRow).where(EvaluationRow.job_id == sharded))}
         shard_ids = [c.id for c in s.scalars(select(Job).where(Job.parent_id == sharded))]
         runs = list(s.scalars(select(JobRun).where(JobRun.job_id.in_(shard_ids))))
     assert trials_of(db, sharded) == trials_of(db, whole)  # every trial once, the same ones
-    assert len(rows) == 2 and {r[1] for r in rows} == {3}
+    assert len(rows) == 2 and {r[1] for r in rows} == {2}
     assert len({r.worker_id for r in runs}) == 2  # both workers took shards
     with db.session() as s:
         listed = [j.id for j in s.scalars(select(Job).where(Job.parent_id.is_(None)))]
@@ -103,7 +109,7 @@ def test_cancelling_a_sharded_job_cancels_its_shards(settings: Settings, db: Dat
 def test_a_worker_takes_only_the_kinds_it_declares(settings: Settings, db: Database) -> None:
     gen = submit(db, "generate", 0, count=1, seed_start=900)
     flat = submit(db, "flatten", 0, policy="random", trials=1, max_ops=1)
-    assert Worker(settings, lease_s=5, kinds=("flatten",)).run(exit_when_idle=True) == 1
+    assert Worker(quiet(settings), lease_s=5, kinds=("flatten",)).run(exit_when_idle=True) == 1
     with db.session() as s:
         assert s.get(Job, flat).status == JobStatus.succeeded  # type: ignore[union-attr]
         assert s.get(Job, gen).status == JobStatus.queued  # type: ignore[union-attr]

@@ -44,14 +44,16 @@ def steps_of(db: Database, job_id: int) -> dict[int, list[int]]:
 def test_a_killed_worker_is_taken_over_and_no_step_is_lost_or_doubled(
     settings: Settings, db: Database, tmp_path: Path
 ) -> None:
-    job_id = submit(db, "flatten", policy="random", trials=2, max_ops=4)
-    a = start_worker(settings, lease_s=2.0, log=tmp_path / "a.log")
+    # Two trials of two operations: the kill lands in the first, the takeover finishes it and
+    # runs the second.
+    job_id = submit(db, "flatten", policy="random", trials=2, max_ops=2)
+    a = start_worker(settings, lease_s=2.0, log=tmp_path / "a.log", viewer=False)
     try:
         wait_for(lambda: steps_of(db, job_id).get(0, []), PATIENCE_S, "the first step")
         os.kill(a.pid, signal.SIGKILL)  # no cleanup, no final write: the lease just lapses
         a.wait()
         killed_at = steps_of(db, job_id)
-        b = start_worker(settings, lease_s=2.0, log=tmp_path / "b.log")
+        b = start_worker(settings, lease_s=2.0, log=tmp_path / "b.log", viewer=False)
         try:
             wait_for(lambda: job(db, job_id).status.finished, 150, "the job to finish")
         finally:
@@ -80,7 +82,7 @@ def test_a_takeover_right_after_an_unreachable_step_by_another_host_finishes_the
     unreachable one too), so a worker with another data dir picks the trial up."""
     job_id = submit(db, "flatten", policy="random", trials=1, max_ops=3, seed_start=11,
                     fault={"trial": 0, "step": 0, "kind": "unreachable"})
-    a = start_worker(settings, lease_s=2.0, log=tmp_path / "a.log")
+    a = start_worker(settings, lease_s=2.0, log=tmp_path / "a.log", viewer=False)
     try:
         wait_for(lambda: steps_of(db, job_id).get(0, []), PATIENCE_S, "the first step",
                  every=0.02)
@@ -93,7 +95,8 @@ def test_a_takeover_right_after_an_unreachable_step_by_another_host_finishes_the
                    s.scalars(select(Step).join(Trial).where(Trial.job_id == job_id))]
     assert written == [(0, "unreachable", True)], "not killed right after the unreachable step"
     other = tmp_path / "other-host"
-    b = start_worker(settings, lease_s=2.0, log=tmp_path / "b.log", data_dir=other)
+    b = start_worker(settings, lease_s=2.0, log=tmp_path / "b.log", data_dir=other,
+                     viewer=False)
     try:
         wait_for(lambda: job(db, job_id).status.finished, 150, "the job to finish")
     finally:
@@ -115,7 +118,7 @@ def test_a_nan_marks_the_step_failed_and_the_job_carries_on(settings: Settings, 
                                                              tmp_path: Path) -> None:
     job_id = submit(db, "flatten", policy="random", trials=2, max_ops=2,
                     fault={"trial": 0, "step": 1})
-    w = start_worker(settings, once=True, log=tmp_path / "w.log")
+    w = start_worker(settings, once=True, log=tmp_path / "w.log", viewer=False)
     try:
         w.wait(timeout=180)
     finally:
@@ -140,7 +143,7 @@ def test_cancel_stops_a_running_job_promptly(settings: Settings, db: Database,
     measures how soon): the trial running when it came is the last one the job started, not
     one of the 20 trials more. Counted in trials, not seconds, so a slow machine passes too."""
     job_id = submit(db, "flatten", policy="random", trials=20, max_ops=5)
-    w = start_worker(settings, log=tmp_path / "w.log")
+    w = start_worker(settings, log=tmp_path / "w.log", viewer=False)
     try:
         wait_for(lambda: steps_of(db, job_id), PATIENCE_S, "the first step")
         with db.session(write=True) as s:
@@ -156,8 +159,9 @@ def test_cancel_stops_a_running_job_promptly(settings: Settings, db: Database,
 
 def test_two_workers_never_run_the_same_job(settings: Settings, db: Database,
                                             tmp_path: Path) -> None:
-    ids = [submit(db, "generate", count=1, seed_start=100 + i) for i in range(6)]
-    workers = [start_worker(settings, once=True, log=tmp_path / f"w{i}.log") for i in range(2)]
+    ids = [submit(db, "generate", count=1, seed_start=100 + i) for i in range(4)]
+    workers = [start_worker(settings, once=True, log=tmp_path / f"w{i}.log", viewer=False)
+               for i in range(2)]
     try:
         for w in workers:
             w.wait(timeout=180)
