@@ -15,7 +15,8 @@ from flatcell.db.models import Job, PolicyVersion, WorkerRow
 from flatcell.db.session import Database
 
 pytestmark = pytest.mark.timeout(600)
-ROUND = ["rl", "round", "--parent", "learned/il@1", "--explore-trials", "2",
+# Three trials: the round's held-out trial (split_by_trial) must leave it an exploitation one.
+ROUND = ["rl", "round", "--parent", "learned/il@1", "--explore-trials", "1",
          "--exploit-trials", "2", "--max-ops", "1", "--pretrain-epochs", "1",
          "--joint-epochs", "1", "--name", "r", "--branches", "1", "--pn-imitation", "1",
          "--json"]
@@ -28,17 +29,19 @@ def flatcell(settings: Settings, *args: str) -> subprocess.CompletedProcess[str]
                           text=True, timeout=1500)
 
 
+@pytest.mark.shipped  # as `flatcell bootstrap` leaves it (tests/test_cli.py runs that)
 def test_a_round_in_one_command_then_resumed(settings: Settings, db: Database) -> None:
-    assert flatcell(settings, "bootstrap", "--generate", "0").returncode == 0
     bad = flatcell(settings, *ROUND, "--with-jobs", "one")
     assert bad.returncode == 2 and "comma-separated job ids" in bad.stderr
     first = flatcell(settings, *ROUND)
     assert first.returncode == 0, first.stderr
     out = json.loads(first.stdout)
-    assert out["policy"] == "learned/r@1" and out["dataset"]["tuples"] >= 4
-    assert out["dataset"]["explored"] >= 2 and out["dataset"]["exploited"] >= 2
-    # Every collected state was also tried with one branch, exploration and exploitation alike.
-    assert out["dataset"]["branched"] >= 4 and 0.0 <= out["anchored_states"] <= 1.0
+    dataset = out["dataset"]
+    assert out["policy"] == "learned/r@1" and dataset["exploited"] == 2
+    # Every collected state was also tried with one branch, exploration and exploitation alike:
+    # a branch is an exploration tuple of its step's state.
+    assert dataset["branched"] == 3 and dataset["explored"] == 1 + 3
+    assert dataset["tuples"] == 6 and 0.0 <= out["anchored_states"] <= 1.0
     with db.session() as s:
         kinds = {j.kind: j.status.value for j in s.scalars(select(Job))}
         row = s.scalar(select(PolicyVersion).where(PolicyVersion.name == "r"))
