@@ -13,7 +13,8 @@ On each database (SQLite, then a throwaway PostgreSQL), for FLATCELL_BENCH_SOAK_
   multipart body), and `flatcell synth-images` importing batches beside it all.
 
 ``--quick`` (a smoke run): 60 s on SQLite, one kill of each, and a smaller crowd beside them:
-5 labellers, one REST client, `flatcell synth-images` batches of 25 (``QUICK_MIX``).
+5 labellers, one REST client, `flatcell synth-images` batches of 25; the 64 MB upload is sent
+again after a refused or cut connection until it is answered (``QUICK_MIX``).
 
 Then it checks the database: every label the API acknowledged is stored, every job accepted is
 finished (failed ones with a reason), every worker is alive; and it counts the answers: a 5xx
@@ -66,10 +67,13 @@ class Mix:
     labellers: int
     clients: int
     ingest_batch: int  # images per `flatcell synth-images` run
+    # The 64 MB probe sent again after a refused or cut connection (the API killed under it)
+    # until it is answered: a short run sends it once or twice, a kill may take both.
+    resend_probe: bool = False
 
 
 MIX = Mix(labellers=20, clients=5, ingest_batch=100)
-QUICK_MIX = Mix(labellers=5, clients=1, ingest_batch=25)
+QUICK_MIX = Mix(labellers=5, clients=1, ingest_batch=25, resend_probe=True)
 
 
 @dataclass
@@ -227,7 +231,8 @@ def hostile_files() -> dict[str, tuple[str, bytes]]:
     }
 
 
-def uploader(base: str, key: str, tally: Tally, stop: threading.Event, seed: int) -> None:
+def uploader(base: str, key: str, tally: Tally, stop: threading.Event, seed: int,
+             resend_probe: bool = False) -> None:
     files = hostile_files()
     # The 64 MB anonymous upload first: each uploader sends it whatever the run's length (on a
     # loaded machine a quick run may end within one cycle of the kinds).
@@ -244,8 +249,8 @@ def uploader(base: str, key: str, tally: Tally, stop: threading.Event, seed: int
             else:
                 name, data = files.get(kind, ("", b""))
             if kind == "no_key_64mb":  # refused before its body is read (issue 19.2)
-                r = _request(anonymous, tally, stop, "POST", "/api/images", "upload", retry=False,
-                             content=b"x" * (64 << 20),
+                r = _request(anonymous, tally, stop, "POST", "/api/images", "upload",
+                             retry=resend_probe, content=b"x" * (64 << 20),
                              headers={"Content-Type": "multipart/form-data; boundary=x"})
             else:
                 r = _request(c, tally, stop, "POST", "/api/images", "upload", retry=False,
@@ -319,7 +324,7 @@ def run_on(database: str, database_url: str | None, data: Path, duration_s: floa
         threads += [threading.Thread(target=rest_client, args=(api.base, k, tally, stop, i))
                     for i, k in enumerate(keys["client"])]
         threads += [threading.Thread(target=uploader, args=(api.base, keys["supervisor"][0],
-                                                            tally, stop, 7)),
+                                                            tally, stop, 7, mix.resend_probe)),
                     threading.Thread(target=long_ingest,
                                      args=(env, stop, ingest_out, mix.ingest_batch))]
         for t in threads:
