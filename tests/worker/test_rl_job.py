@@ -26,14 +26,40 @@ def post_rl(client: httpx.Client, **params: object) -> httpx.Response:
 @pytest.mark.shipped  # il@1 with the shipped RL rounds
 def test_a_round_from_collect_jobs(settings: Settings, db: Database,
                                    as_role: dict[str, httpx.Client]) -> None:
-    common = {"policy": IL, "trials": 2, "max_ops": 1}
+    common = {"policy": IL, "trials": 1, "max_ops": 1}
     explore = run_job(settings, db, "collect", {**common, "seed_start": 700,
                                                 "explore_fraction": 1.0})
-    exploit = run_job(settings, db, "collect", {**common, "seed_start": 710,
+    # Two exploitation trials: the rl job holds a trial out (split_by_trial), and its training
+    # needs an exploitation trial left.
+    exploit = run_job(settings, db, "collect", {**common, "trials": 2, "seed_start": 710,
                                                 "explore_fraction": 0.0})
-    other = run_job(settings, db, "flatten", {**common, "seed_start": 720})
 
-    # The dataset is the named jobs' executed steps, and nothing of another job's.
+    # One critic, not an ensemble of two (the ensemble's minimum: tests/flatcell/learning).
+    job = run_job(settings, db, "rl", {"parent": IL, "collect_jobs": [explore, exploit],
+                                       "name": "r", "pretrain_epochs": 1, "joint_epochs": 1,
+                                       "batch": 4, "critics": 1})
+    sup = as_role["supervisor"]
+    with db.session() as s:
+        row = s.scalar(select(PolicyVersion).where(PolicyVersion.name == "r"))
+        assert row is not None and row.job_id == job and row.policy_name == "learned/r@1"
+        assert row.config["parent"] == IL and row.config["critic"] is True
+        trained_on = row.summary["dataset"]["tuples"]
+        nets = set(s.scalars(select(TrainingMetric.network).where(
+            TrainingMetric.policy_id == row.id)))
+    assert {"critic", "actor", "critic_val"} <= nets
+    curves = sup.get("/api/policies/learned/r@1/metrics").json()["data"]
+    assert {p["name"] for p in curves if p["network"] == "critic"} == {
+        "critic_loss", "mean_q", "batch_reward"}
+
+    # The child acts with its actor, or lets its critic choose; the parent has no critic.
+    other = run_job(settings, db, "flatten", {**common, "policy": "learned/r@1?decision=critic",
+                                              "seed_start": 740})
+    r = sup.post("/api/jobs", json={"kind": "flatten", "params": {
+        **common, "policy": f"{IL}?decision=critic"}})
+    assert r.status_code == 422 and "needs a policy with a critic" in r.json()["detail"]
+
+    # The dataset is the named jobs' executed steps, and nothing of another job's (the child's
+    # flatten job's steps are in the database too).
     with db.session() as s:
         data, stats = build_tuples(s, Store(settings.data_dir), settings, [explore, exploit],
                                    image_size=64, crop_side=160)
@@ -42,14 +68,16 @@ def test_a_round_from_collect_jobs(settings: Settings, db: Database,
             Trial.job_id.in_([explore, exploit]), Step.reward.is_not(None)))
         explored = s.scalar(select(func.count(Step.id)).join(Trial).where(
             Trial.job_id == explore, Step.reward.is_not(None)))
+        assert s.scalar(select(func.count(Step.id)).join(Trial).where(
+            Trial.job_id == other, Step.reward.is_not(None)))
     assert set(data.trial_ids.tolist()) <= theirs and len(data) == executed == stats.tuples
+    assert stats.tuples == trained_on
     assert stats.explored == explored == int(data.explored.sum()) and stats.exploited >= 1
     assert np.all((data.action >= -0.1) & (data.action <= 1.1))
     # Exploration tuples executed the policy's pair plus noise; exploitation ones the pair.
     assert np.allclose(data.action[~data.explored], data.policy_action[~data.explored])
     assert not np.allclose(data.action[data.explored], data.policy_action[data.explored])
 
-    sup = as_role["supervisor"]
     r = post_rl(sup, parent="learned/nope@1", collect_jobs=[explore])
     assert r.status_code == 422 and "unknown policy 'learned/nope@1'" in r.json()["detail"]
     r = post_rl(sup, parent="random", collect_jobs=[explore])
@@ -63,28 +91,6 @@ def test_a_round_from_collect_jobs(settings: Settings, db: Database,
     r = post_rl(sup, parent=IL, collect_jobs=[queued.json()["id"]])
     assert r.status_code == 422 and "no executed steps" in r.json()["detail"]
     sup.post(f"/api/jobs/{queued.json()['id']}/cancel")
-
-    job = run_job(settings, db, "rl", {"parent": IL, "collect_jobs": [explore, exploit],
-                                       "name": "r", "pretrain_epochs": 1, "joint_epochs": 1,
-                                       "batch": 4})
-    with db.session() as s:
-        row = s.scalar(select(PolicyVersion).where(PolicyVersion.name == "r"))
-        assert row is not None and row.job_id == job and row.policy_name == "learned/r@1"
-        assert row.config["parent"] == IL and row.config["critic"] is True
-        assert row.summary["dataset"]["tuples"] == stats.tuples
-        nets = set(s.scalars(select(TrainingMetric.network).where(
-            TrainingMetric.policy_id == row.id)))
-    assert {"critic", "actor", "critic_val"} <= nets
-    curves = sup.get("/api/policies/learned/r@1/metrics").json()["data"]
-    assert {p["name"] for p in curves if p["network"] == "critic"} == {
-        "critic_loss", "mean_q", "batch_reward"}
-
-    # The child acts with its actor, or lets its critic choose; the parent has no critic.
-    run_job(settings, db, "flatten", {**common, "policy": "learned/r@1?decision=critic",
-                                      "trials": 1, "seed_start": 740})
-    r = sup.post("/api/jobs", json={"kind": "flatten", "params": {
-        **common, "policy": f"{IL}?decision=critic"}})
-    assert r.status_code == 422 and "needs a policy with a critic" in r.json()["detail"]
 
     # Round 2 starts from the child's critic: no pre-training unless asked for.
     run_job(settings, db, "rl", {"parent": "learned/r@1", "collect_jobs": [exploit],
