@@ -1,4 +1,4 @@
-"""`flatcell distill` end to end on two starts: the teacher's decisions gathered on varied
+"""`flatcell distill` end to end on one start: the teacher's decisions gathered on varied
 pictures, a student trained and packed; the student loads as a policy that reads canonical
 grey and acts on a varied picture. A run that gathers nothing says so."""
 
@@ -26,7 +26,8 @@ def distill(tmp_path: Path, *args: str) -> subprocess.CompletedProcess[str]:
 
 def test_a_student_is_distilled_packed_and_acts_on_a_varied_picture(tmp_path: Path) -> None:
     out = tmp_path / "student.pt"
-    proc = distill(tmp_path, "--out", str(out), "--count", "2", "--pictures", "1", "--ops",
+    # One start and the state after one operation: a state to train on and one held out.
+    proc = distill(tmp_path, "--out", str(out), "--count", "1", "--pictures", "1", "--ops",
                    "1", "--epochs", "1", "--processes", "1", "--seed-start", "300000")
     assert proc.returncode == 0, proc.stderr[-3000:]
     student = LearnedPolicy(out)

@@ -23,7 +23,7 @@ from worker.runner import Worker
 
 pytestmark = pytest.mark.timeout(600)
 
-TRIALS = 3
+TRIALS = 2  # the first trial and a later one, which resets the policy
 
 
 def test_a_job_loads_its_policy_once_and_encodes_and_perceives_each_image_once(

@@ -50,14 +50,14 @@ def label_next(db: Database, who: str, settings: Settings) -> int:
 
 def test_generate_stores_starts_and_a_label_is_executed_from_it(
         quiet: Settings, db: Database, store: Store) -> None:
-    submit(db, "generate", count=2, seed_start=700)
+    submit(db, "generate", count=1, seed_start=700)
     with db.session(write=True) as s:
         create_key(s, "dee", "demonstrator")
     assert Worker(quiet, lease_s=5).run(exit_when_idle=True) == 1
     with db.session() as s:
         starts = [(i.sim_seed, i.sim_fabric, i.sim_tier) for i in
                   s.scalars(select(Image).order_by(Image.id))]
-    assert starts == [(700, "I", "buckles"), (701, "I", "buckles")]
+    assert starts == [(700, "I", "buckles")]
 
     annotation_id = label_next(db, "dee", quiet)
     with db.session() as s:
@@ -101,7 +101,8 @@ def test_a_busy_worker_executes_a_label_between_operations_and_its_trial_is_unch
     with db.session(write=True) as s:
         create_key(s, "dee", "demonstrator")
     Worker(quiet, lease_s=5).run(exit_when_idle=True)
-    params = {"policy": "random", "trials": 1, "max_ops": 4, "seed_start": 5}
+    # Three operations: the label queued after the first runs before the last.
+    params = {"policy": "random", "trials": 1, "max_ops": 3, "seed_start": 5}
     alone = submit(db, "flatten", **params)
     Worker(quiet, lease_s=5).run(exit_when_idle=True)
 

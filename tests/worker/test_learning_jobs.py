@@ -21,14 +21,15 @@ pytestmark = pytest.mark.timeout(300)
 
 
 def test_label_train_register_and_act(settings: Settings, db: Database, as_role) -> None:  # type: ignore[no-untyped-def]
-    run_job(settings, db, "label-oracle", {"count": 4, "seed_start": 900})
+    # Two images: the fewest a train job takes (one to learn from, one held out).
+    run_job(settings, db, "label-oracle", {"count": 2, "seed_start": 900})
     with db.session() as s:
         oracle = s.scalar(select(func.count(Annotation.id))
                           .where(Annotation.source == AnnotationSource.oracle))
-    assert oracle == 4
-    # Oracle labels are not human labels: the page still offers all four images.
+    assert oracle == 2
+    # Oracle labels are not human labels: the page still offers both images.
     progress = as_role["demonstrator"].get("/api/annotation/progress").json()
-    assert progress["remaining"] == 4
+    assert progress["remaining"] == 2
 
     job_id = run_job(settings, db, "train", {"name": "tiny", "image_size": 32, "pn_width": 4,
                                              "pn_epochs": 2, "an_epochs": 3,

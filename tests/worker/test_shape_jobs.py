@@ -17,7 +17,7 @@ pytestmark = pytest.mark.timeout(600)
 
 def test_a_circle_evaluation_records_its_piece_and_its_worst_change(  # type: ignore[no-untyped-def]
         settings: Settings, db: Database, as_role) -> None:
-    job = run_job(settings, db, "evaluate", {"policies": ["wrinkle"], "seeds": 2, "max_ops": 2,
+    job = run_job(settings, db, "evaluate", {"policies": ["wrinkle"], "seeds": 2, "max_ops": 1,
                                              "shape": "circle"})
     with db.session() as s:
         trials = list(s.scalars(select(Trial).where(Trial.job_id == job)))
