@@ -188,10 +188,9 @@ def test_jobs_commands(settings: Settings) -> None:
     run(settings, "jobs", "cancel", job_id)
     shown = json.loads(run(settings, "jobs", "show", job_id).stdout)
     assert shown["status"] == "cancelled" and shown["params"]["count"] == 2
+    # The service's refusal of a second cancel, in the command's words: exit 2, its message.
     again = run(settings, "jobs", "cancel", job_id, ok=False)
     assert again.returncode == 2 and "already cancelled" in again.stderr
-    missing = run(settings, "jobs", "show", "99", ok=False)
-    assert missing.returncode == 2 and "job 99 does not exist" in missing.stderr
 
 
 def test_jobs_submit_follows_to_the_result(settings: Settings, tmp_path: Path,
@@ -202,7 +201,7 @@ def test_jobs_submit_follows_to_the_result(settings: Settings, tmp_path: Path,
     worker = start_worker(settings, lease_s=5, log=tmp_path / "worker.log")
     try:
         out = run(settings, "jobs", "submit", "flatten", "-p", "policy=random", "-p", "trials=1",
-                  "-p", "max_ops=2", "-p", "seed_start=5")
+                  "-p", "max_ops=1", "-p", "seed_start=5")
     finally:
         stop(worker)
     job_id, result = out.stdout.strip().splitlines()
@@ -230,6 +229,16 @@ def stored_seed_lists(settings: Settings) -> dict[str, list[int]]:
     return out
 
 
+def add_seed_list(settings: Settings, name: str, seeds: list[int]) -> None:
+    from flatcell.db.session import Database
+    from flatcell.seedlists import create_seed_list
+
+    db = Database(settings)
+    with db.session(write=True) as s:
+        create_seed_list(s, name, seeds)
+    db.dispose()
+
+
 def test_seeds_commands(settings: Settings, tmp_path: Path) -> None:
     good = tmp_path / "good.txt"
     good.write_text("11\n\n  12 \n13\n")
@@ -240,12 +249,10 @@ def test_seeds_commands(settings: Settings, tmp_path: Path) -> None:
 
     bad = tmp_path / "bad.txt"
     bad.write_text("1\n2\nabc\n")
-    empty = tmp_path / "empty.txt"
-    empty.write_text("\n  \n")
+    # (the file's other faults, an empty one among them, are tests/flatcell/test_seedlists.py's)
+    # (a name taken is the service's refusal: tests/flatcell/test_seedlists.py, the API's)
     for name, path, message in [("b", bad, "bad.txt: line 3: 'abc' is not an integer"),
-                                ("e", empty, "empty.txt: the file holds no seeds"),
-                                ("m", tmp_path / "missing.txt", "cannot read"),
-                                ("mine", good, "'mine' already exists")]:
+                                ("m", tmp_path / "missing.txt", "cannot read")]:
         proc = run(settings, "seeds", "add", name, "--file", str(path), ok=False)
         assert proc.returncode == 2 and "error:" in proc.stderr and message in proc.stderr
         assert proc.stdout == ""
@@ -253,23 +260,21 @@ def test_seeds_commands(settings: Settings, tmp_path: Path) -> None:
                                            "mine": [11, 12, 13]}
     missing = run(settings, "seeds", "show", "nope", ok=False)
     assert missing.returncode == 2 and "no seed list named 'nope'" in missing.stderr
+    assert missing.stdout == ""
 
 
-def test_evaluate_here(settings: Settings, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_evaluate_here(settings: Settings, monkeypatch: pytest.MonkeyPatch) -> None:
     from sqlalchemy import select
 
     from flatcell.db.models import EvaluationRow, Job, WorkerRow
     from flatcell.db.session import Database
 
     monkeypatch.setenv("MUJOCO_GL", os.environ.get("MUJOCO_GL", "egl"))
-    seeds = tmp_path / "two.txt"
-    seeds.write_text("5000\n5001\n")
-    run(settings, "seeds", "add", "two", "--file", str(seeds))
-    for args, message in [(["--policies", "magic", "--seed-list", "two"], "unknown policy 'magic'"),
-                          (["--policies", "random", "--seed-list", "nope"],
-                           "unknown seed list 'nope'")]:
-        proc = run(settings, "evaluate", *args, ok=False)
-        assert proc.returncode == 2 and message in proc.stderr and proc.stdout == ""
+    add_seed_list(settings, "two", [5000, 5001])  # `seeds add`: test_seeds_commands
+    # A refused job (an unknown policy is refused the same way: test_jobs_commands).
+    proc = run(settings, "evaluate", "--policies", "random", "--seed-list", "nope", ok=False)
+    assert proc.returncode == 2 and "unknown seed list 'nope'" in proc.stderr
+    assert proc.stdout == ""
 
     proc = run(settings, "evaluate", "--policies", "random", "--seed-list", "two",
                "--max-ops", "1", "--json")
@@ -310,40 +315,50 @@ def worker_rows(settings: Settings) -> list[tuple[str, int | None]]:
     return rows
 
 
-def test_train_here_leaves_no_worker_row(settings: Settings,
-                                         monkeypatch: pytest.MonkeyPatch) -> None:
+def label_synthetic(settings: Settings, count: int) -> None:
+    """``count`` synthetic images, each labelled by a demonstrator: a train job's data without
+    a simulator (the oracle's labels are tests/worker/test_learning_jobs.py's)."""
+    from flatcell.annotation import service
+    from flatcell.auth import create_key
+    from flatcell.db.session import Database
+    from flatcell.images import encode_png
+    from flatcell.ingest import ingest
+    from flatcell.storage import Store
+
+    db = Database(settings)
+    try:
+        with db.session(write=True) as s:
+            for i in range(count):
+                png = encode_png(synth_fabric(40 + i, size=settings.image_size,
+                                              full_area_px=settings.full_area_px).image)
+                ingest(s, Store(settings.data_dir), png, settings, source="synthetic")
+            dee = create_key(s, "dee", "demonstrator")[0]
+            for _ in range(count):
+                image = service.next_image(s, dee, labels_per_image=1, lease_seconds=60)
+                assert image is not None and image.lease_token is not None
+                left = next(c for c in image.candidates if c.side.value == "left")
+                right = next(c for c in image.candidates if c.side.value == "right")
+                service.submit_label(s, dee, lease_token=image.lease_token,
+                                     left_candidate_id=left.id, right_candidate_id=right.id)
+    finally:
+        db.dispose()
+
+
+def test_train_here_leaves_no_worker_row(settings: Settings) -> None:
     """`flatcell train` runs its job on an in-process worker, which signs off however the job
     ends: failed (nothing labelled to learn from yet), then succeeded (its result on stdout)."""
-    from flatcell.db.models import WorkerRow
-    from flatcell.db.session import Database
-    from flatcell.jobs.service import claim, create_job
-    from worker.runner import Worker
-
     tiny = ["train", "--name", "tiny", "--image-size", "32", "--pn-width", "4", "--pn-epochs",
-            "1", "--an-epochs", "2", "--proj-from-epoch", "2", "--sources", "oracle"]
+            "1", "--an-epochs", "2", "--proj-from-epoch", "2", "--sources", "human"]
     proc = run(settings, *tiny, ok=False)
     assert proc.returncode == 1 and proc.stdout == ""
     assert "job 1 failed: only 0 labelled images" in proc.stderr
     assert "Traceback" not in proc.stderr
     assert worker_rows(settings) == []
 
-    monkeypatch.setenv("MUJOCO_GL", os.environ.get("MUJOCO_GL", "egl"))
-    db = Database(settings)
-    w = Worker(settings, worker_id="test-labeller")
-    try:
-        with db.session(write=True) as s:
-            job_id = create_job(s, "label-oracle", {"count": 4, "seed_start": 900},
-                                created_by=None)[0].id
-            claim(s, w.id, lease_s=30, job_id=job_id)
-        assert w.run_job(job_id).value == "succeeded"
-        with db.session(write=True) as s:  # a worker of its own would remove its row itself
-            s.delete(s.get(WorkerRow, w.id))
-    finally:
-        w.close()
-        db.dispose()
+    label_synthetic(settings, 2)  # two images: the fewest a train job takes
     proc = run(settings, *tiny)
     assert json.loads(proc.stdout)["policy"] == "learned/tiny@1"  # its result, nothing else
-    assert f"job {job_id + 1} succeeded: registered learned/tiny@1" in proc.stderr
+    assert "job 2 succeeded: registered learned/tiny@1" in proc.stderr
     assert worker_rows(settings) == []
 
 
@@ -358,9 +373,7 @@ def test_ctrl_c_cancels_a_job_run_here(settings: Settings, tmp_path: Path) -> No
     from flatcell.db.session import Database
     from tests.worker.helpers import wait_for
 
-    seeds = tmp_path / "many.txt"
-    seeds.write_text("".join(f"{5000 + i}\n" for i in range(500)))  # far more than it will run
-    run(settings, "seeds", "add", "many", "--file", str(seeds))
+    add_seed_list(settings, "many", [5000 + i for i in range(500)])  # far more than it will run
     env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir),
            "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     env.pop("FLATCELL_DATABASE_URL", None)

@@ -43,8 +43,9 @@ def test_gc_cli(settings: Settings, db: Database, store: Store) -> None:
     live = make_trial(db, store, make_job(db, JobStatus.running), status="running",
                       created_at=old, steps=2)
 
-    _refused(run(settings, "gc", "--older-than", "banana"), "--older-than", "'banana'", "7d")
-    _refused(run(settings, "gc", "--older-than", "7"), "a number and a unit")
+    # (every refused age is tests/flatcell/test_gc.py's: one shows how the command says it)
+    _refused(run(settings, "gc", "--older-than", "7"), "--older-than", "'7'", "a number and a unit",
+             "7d")
     # The default retention (30 days) keeps a 10-day-old trial; the setting changes it.
     assert json.loads(run(settings, "gc", "--dry-run", "--json").stdout)["trials"] == 0
     dry = run(settings, "gc", "--dry-run", env={"FLATCELL_RETENTION_DAYS": "7"})
