@@ -41,59 +41,29 @@ def steps_of(db: Database, job_id: int) -> dict[int, list[int]]:
     return out
 
 
-def test_a_killed_worker_is_taken_over_and_no_step_is_lost_or_doubled(
+def test_a_killed_worker_is_taken_over_by_another_host_and_no_step_is_lost_or_doubled(
     settings: Settings, db: Database, tmp_path: Path
 ) -> None:
-    # Two trials of two operations: the kill lands in the first, the takeover finishes it and
-    # runs the second.
-    job_id = submit(db, "flatten", policy="random", trials=2, max_ops=2)
+    """A worker killed mid-trial, right after an unreachable step: the state a takeover resumes
+    from is in the database, written for every step (an unreachable one too), so a worker with
+    another data dir finishes that trial and the job's next one, each step once."""
+    job_id = submit(db, "flatten", policy="random", trials=2, max_ops=3, seed_start=11,
+                    fault={"trial": 0, "step": 1, "kind": "unreachable"})
     a = start_worker(settings, lease_s=2.0, log=tmp_path / "a.log", viewer=False)
     try:
-        wait_for(lambda: steps_of(db, job_id).get(0, []), PATIENCE_S, "the first step")
+        wait_for(lambda: len(steps_of(db, job_id).get(0, [])) >= 2, PATIENCE_S,
+                 "the unreachable step", every=0.02)
         os.kill(a.pid, signal.SIGKILL)  # no cleanup, no final write: the lease just lapses
         a.wait()
-        killed_at = steps_of(db, job_id)
-        b = start_worker(settings, lease_s=2.0, log=tmp_path / "b.log", viewer=False)
-        try:
-            wait_for(lambda: job(db, job_id).status.finished, 150, "the job to finish")
-        finally:
-            stop(b)
-    finally:
-        stop(a)
-    done = job(db, job_id)
-    assert done.status == JobStatus.succeeded, (tmp_path / "b.log").read_text()[-3000:]
-    assert done.attempts == 2
-    final = steps_of(db, job_id)
-    assert sorted(final) == [0, 1]
-    for trial, idx in final.items():
-        assert idx == list(range(len(idx))), f"trial {trial} steps {idx}"  # each once, no gap
-    for trial, idx in killed_at.items():
-        assert final[trial][: len(idx)] == idx  # what was written before the kill stayed
-    with db.session() as s:
-        runs = list(s.scalars(select(JobRun).where(JobRun.job_id == job_id).order_by(JobRun.id)))
-    assert [r.outcome for r in runs] == ["lost", "succeeded"]
-    assert runs[0].worker_id != runs[1].worker_id
-
-
-def test_a_takeover_right_after_an_unreachable_step_by_another_host_finishes_the_trial(
-    settings: Settings, db: Database, tmp_path: Path
-) -> None:
-    """The state a takeover resumes from is in the database, written for every step (an
-    unreachable one too), so a worker with another data dir picks the trial up."""
-    job_id = submit(db, "flatten", policy="random", trials=1, max_ops=3, seed_start=11,
-                    fault={"trial": 0, "step": 0, "kind": "unreachable"})
-    a = start_worker(settings, lease_s=2.0, log=tmp_path / "a.log", viewer=False)
-    try:
-        wait_for(lambda: steps_of(db, job_id).get(0, []), PATIENCE_S, "the first step",
-                 every=0.02)
-        os.kill(a.pid, signal.SIGKILL)
-        a.wait()
     finally:
         stop(a)
     with db.session() as s:
-        written = [(st.index, st.stop_reason, st.state is not None) for st in
-                   s.scalars(select(Step).join(Trial).where(Trial.job_id == job_id))]
-    assert written == [(0, "unreachable", True)], "not killed right after the unreachable step"
+        written = [(st.index, st.stop_reason == "unreachable", st.state is not None) for st in
+                   s.scalars(select(Step).join(Trial).where(Trial.job_id == job_id)
+                             .order_by(Step.index))]
+    # a pull, then the unreachable step: killed right after it
+    assert written == [(0, False, True), (1, True, True)], written
+    killed_at = steps_of(db, job_id)
     other = tmp_path / "other-host"
     b = start_worker(settings, lease_s=2.0, log=tmp_path / "b.log", data_dir=other,
                      viewer=False)
@@ -101,17 +71,29 @@ def test_a_takeover_right_after_an_unreachable_step_by_another_host_finishes_the
         wait_for(lambda: job(db, job_id).status.finished, 150, "the job to finish")
     finally:
         stop(b)
-    assert job(db, job_id).status == JobStatus.succeeded, (tmp_path / "b.log").read_text()[-3000:]
-    assert steps_of(db, job_id)[0] == list(range(len(steps_of(db, job_id)[0])))  # each once
+    done = job(db, job_id)
+    assert done.status == JobStatus.succeeded, (tmp_path / "b.log").read_text()[-3000:]
+    assert done.attempts == 2
+    final = steps_of(db, job_id)
+    assert sorted(final) == [0, 1]
+    for trial_index, idx in final.items():
+        assert idx == list(range(len(idx))), f"trial {trial_index} steps {idx}"  # each once
+    for trial_index, idx in killed_at.items():
+        assert final[trial_index][: len(idx)] == idx  # what was written before the kill stayed
     with db.session() as s:
-        trial = s.scalar(select(Trial).where(Trial.job_id == job_id))
+        runs = list(s.scalars(select(JobRun).where(JobRun.job_id == job_id).order_by(JobRun.id)))
+        trial = s.scalar(select(Trial).where(Trial.job_id == job_id, Trial.index == 0))
+        assert trial is not None
         steps = list(s.scalars(select(Step).where(Step.trial_id == trial.id)
                                .order_by(Step.index)))
-    assert trial.status == "done" and trial.operations == len(steps) >= 2
-    assert steps[0].status == "failed" and all(st.status == "ok" for st in steps[1:])
+    assert [r.outcome for r in runs] == ["lost", "succeeded"]
+    assert runs[0].worker_id != runs[1].worker_id
+    assert trial.status == "done" and trial.operations == len(steps) >= 3
+    assert [st.status for st in steps[:2]] == ["ok", "failed"]
+    assert all(st.status == "ok" for st in steps[2:])
     # The other host wrote the images of the steps it ran under its own data dir.
     assert all((other / "steps" / st.after_sha[:2] / f"{st.after_sha}.png").exists()
-               for st in steps[1:] if st.after_sha)
+               for st in steps[2:] if st.after_sha)
 
 
 def test_a_nan_marks_the_step_failed_and_the_job_carries_on(settings: Settings, db: Database,
