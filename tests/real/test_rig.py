@@ -86,7 +86,8 @@ def test_a_worker_runs_a_flatten_job_over_the_wire_then_the_rig_gone_fails_one_i
             return job if job.status.finished else None
 
         job = wait_for(lambda: finished(job_id), PATIENCE_S, "the flatten job")
-        assert isinstance(job, Job) and job.status == JobStatus.succeeded, job.error
+        assert isinstance(job, Job)
+        assert job.status == JobStatus.succeeded, job.error
         with db.session() as s:
             trials = list(s.scalars(select(Trial).where(Trial.job_id == job_id)
                                     .order_by(Trial.index)))
