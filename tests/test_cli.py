@@ -15,6 +15,8 @@ import pytest
 from flatcell.config import Settings
 from flatcell.synth import synth_fabric
 
+pytestmark = pytest.mark.heavy
+
 
 def run(settings: Settings, *args: str, ok: bool = True) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir)}

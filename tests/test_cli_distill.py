@@ -10,9 +10,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from flatcell.policies.learned import LearnedPolicy
 from flatcell.policies.shipped import SHIPPED
+
+pytestmark = pytest.mark.heavy
 
 TEACHER = next(s for s in SHIPPED if (s.name, s.version) == ("rl", 2))
 

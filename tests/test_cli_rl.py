@@ -14,7 +14,7 @@ from flatcell.config import Settings
 from flatcell.db.models import Job, PolicyVersion, WorkerRow
 from flatcell.db.session import Database
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(600)]
 # Three trials: the round's held-out trial (split_by_trial) must leave it an exploitation one.
 ROUND = ["rl", "round", "--parent", "learned/il@1", "--explore-trials", "1",
          "--exploit-trials", "2", "--max-ops", "1", "--pretrain-epochs", "1",

@@ -11,12 +11,16 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from flatcell.config import Settings
 from flatcell.db.models import JobStatus, utcnow
 from flatcell.db.session import Database
 from flatcell.storage import Store
 from tests.disk_helpers import make_job, make_trial, stored
 from tests.flatcell.test_backup import Writer
+
+pytestmark = pytest.mark.heavy
 
 
 def run(settings: Settings, *args: str, env: dict[str, str] | None = None,

@@ -3,10 +3,13 @@ policy's pair executed in the simulated cell beside the oracle's label."""
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from flatcell.policies.shipped import SHIPPED
 from tests.bench.helpers import bench_json
+
+pytestmark = pytest.mark.heavy
 
 
 def test_imitation_bench_breaks_the_gap_down_per_decision() -> None:

@@ -10,6 +10,8 @@ import pytest
 from flatcell.appearances import APPEARANCE_SETS
 from tests.bench.helpers import bench_json
 
+pytestmark = pytest.mark.heavy
+
 
 def test_perception_bench_scores_every_set_and_refuses_the_bad_frames(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

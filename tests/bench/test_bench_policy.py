@@ -3,10 +3,13 @@ networks, on the real networks and a simulated camera image."""
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from flatcell.policies.shipped import SHIPPED
 from tests.bench.helpers import bench_json
+
+pytestmark = pytest.mark.heavy
 
 
 def test_policy_bench_times_the_shipped_decision_beside_the_paper_network() -> None:

@@ -8,7 +8,11 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from tests.bench.helpers import bench_json
+
+pytestmark = pytest.mark.heavy
 
 
 def test_annotate_bench_prints_figures_and_loses_nothing() -> None:

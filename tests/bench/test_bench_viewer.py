@@ -6,7 +6,11 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from tests.bench.helpers import NO_GL_ENV
+
+pytestmark = pytest.mark.heavy
 
 
 def test_viewer_bench_counts_frames_for_one_and_five_clients() -> None:

@@ -12,6 +12,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.heavy
+
 
 @pytest.mark.timeout(900)
 def test_a_short_soak_with_kills_loses_nothing() -> None:

@@ -29,6 +29,8 @@ from real.charuco import calibrate_table
 from sim.charuco import DEFAULT_BOARD, render_board
 from sim.twin import SimTwin
 
+pytestmark = pytest.mark.heavy
+
 ROOT = Path(__file__).resolve().parents[2]
 
 

@@ -29,7 +29,7 @@ from real.rig import Rig, rig_process as start_rig, rig_settings
 from tests.helpers import PATIENCE_S
 from tests.worker.helpers import wait_for
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(600)]
 ROOT = Path(__file__).resolve().parents[2]
 
 

@@ -11,6 +11,8 @@ from pathlib import Path
 import cv2
 import pytest
 
+pytestmark = pytest.mark.heavy
+
 ENV = {**os.environ, "MUJOCO_GL": "egl"}
 
 

@@ -12,7 +12,7 @@ from flatcell.config import Settings
 from tests.helpers import PATIENCE_S, client
 from tests.worker.helpers import start_worker, stop, wait_for
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(600)]
 
 
 def test_a_wood_floor_evaluation_refuses_the_old_pipeline_and_acts_with_the_new(  # type: ignore[no-untyped-def]

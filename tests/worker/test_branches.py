@@ -16,7 +16,7 @@ from flatcell.perception import PerceptionSettings, perceive
 from flatcell.storage import Store
 from tests.worker.test_learning_jobs import run_job
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(600)]
 IL = "learned/il@1"
 
 

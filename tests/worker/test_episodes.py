@@ -21,7 +21,7 @@ from flatcell.storage import Store
 from worker.context import JobContext
 from worker.runner import Worker
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(600)]
 
 TRIALS = 2  # the first trial and a later one, which resets the policy
 

@@ -13,7 +13,7 @@ from flatcell.config import Settings
 from tests.helpers import PATIENCE_S
 from tests.worker.helpers import start_worker, stop
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(300)]
 
 
 def read_events(client: httpx.Client, url: str) -> list[tuple[str, dict]]:

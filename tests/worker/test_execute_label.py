@@ -21,7 +21,7 @@ from flatcell.storage import Store
 from tests.worker.helpers import wait_for
 from worker.runner import Worker
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(300)]
 
 
 @pytest.fixture

@@ -17,7 +17,7 @@ from flatcell.errors import InvalidInput
 from flatcell.jobs.service import create_job
 from tests.worker.helpers import run_job
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(300)]
 
 
 def test_label_train_register_and_act(settings: Settings, db: Database, as_role) -> None:  # type: ignore[no-untyped-def]

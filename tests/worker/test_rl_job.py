@@ -15,7 +15,7 @@ from flatcell.learning.rl_data import build_tuples
 from flatcell.storage import Store
 from tests.worker.test_learning_jobs import run_job
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(600)]
 IL = "learned/il@1"
 
 

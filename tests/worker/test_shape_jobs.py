@@ -12,7 +12,7 @@ from flatcell.db.models import EvaluationRow, Trial
 from flatcell.db.session import Database
 from tests.worker.helpers import run_job
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(600)]
 
 
 def test_a_circle_evaluation_records_its_piece_and_its_worst_change(  # type: ignore[no-untyped-def]

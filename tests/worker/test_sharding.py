@@ -14,7 +14,7 @@ from flatcell.jobs.service import cancel_job, claim, create_job
 from tests.worker.helpers import start_worker, stop
 from worker.runner import Worker
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(240)]
 
 
 def submit(db: Database, kind: str, shard_trials: int, **params: object) -> int:

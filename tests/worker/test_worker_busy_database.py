@@ -21,7 +21,7 @@ from flatcell.jobs.service import create_job
 from tests.helpers import hold_sqlite_write_lock
 from tests.worker.helpers import start_worker, stop, wait_for
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(300)]
 
 
 def worker_rows(db: Database) -> list[WorkerRow]:

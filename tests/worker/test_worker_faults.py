@@ -16,7 +16,7 @@ from flatcell.jobs.service import cancel_job, create_job
 from tests.helpers import PATIENCE_S
 from tests.worker.helpers import start_worker, stop, wait_for
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(240)]
 
 
 def submit(db: Database, kind: str, **params: object) -> int:

@@ -18,7 +18,7 @@ from tests.helpers import PATIENCE_S
 from tests.worker.helpers import start_worker, stop, wait_for
 from tests.worker.test_worker_faults import job, submit
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.heavy, pytest.mark.timeout(240)]
 
 
 def test_a_flatten_job_is_recorded_and_replayed_by_the_workers_viewer(
