@@ -298,7 +298,8 @@ def run_on(database: str, database_url: str | None, data: Path, duration_s: floa
     data.mkdir()
     settings = Settings(data_dir=data, database_url=database_url or "", _env_file=None)
     rate = mix.labellers / (sum(LOOK_S) / 2)
-    n_images = int(rate * duration_s / LABELS_PER_IMAGE * 1.2) + 40
+    # What they can label and a fifth more, and 2 more per labeller (40 for the full 20).
+    n_images = int(rate * duration_s / LABELS_PER_IMAGE * 1.2) + 2 * mix.labellers
     t0 = time.monotonic()
     keys = _seed_queue(settings, n_images, mix)
     seed_s = time.monotonic() - t0
