@@ -66,5 +66,6 @@ nav:
       - Decoding uploads: decoding.md
       - Reaching the 3-D viewer: viewer-access.md
   - Command line: cli.md
+  - The test suite: testing.md
   - Benchmarks: benchmarks.md
   - Choices written down: choices.md
