@@ -106,10 +106,17 @@ def test_a_worker_runs_a_flatten_job_over_the_wire_then_the_rig_gone_fails_one_i
         def stepped() -> bool:
             assert worker.poll() is None, log_path.read_text()[-3000:]
             with db.session() as s:
-                return s.scalar(select(Step.id).join(Trial).where(
-                    Trial.job_id == gone_id)) is not None
+                if s.scalar(select(Step.id).join(Trial).where(Trial.job_id == gone_id)):
+                    return True
+            second = job_row(db, gone_id)
+            assert not second.status.finished, (second.status, second.error,
+                                                 log_path.read_text()[-3000:])
+            return False
 
-        wait_for(stepped, PATIENCE_S, "the second job's first step", every=0.1)
+        deadline = time.monotonic() + PATIENCE_S
+        while not stepped():  # the second job's first step
+            assert time.monotonic() < deadline, log_path.read_text()[-3000:]
+            time.sleep(0.1)
         os.kill(proc.pid, signal.SIGKILL)  # every device at once: the cable pulled
         gone = wait_for(lambda: finished(gone_id), PATIENCE_S, "the second job to end")
         assert isinstance(gone, Job) and gone.status == JobStatus.failed
