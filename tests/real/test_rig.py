@@ -27,7 +27,6 @@ from flatcell.perception import perceive
 from real.cell import RealCell, real_cell
 from real.rig import Rig, rig_process as start_rig, rig_settings
 from tests.helpers import PATIENCE_S
-from tests.worker.helpers import wait_for
 
 pytestmark = [pytest.mark.heavy, pytest.mark.timeout(600)]
 ROOT = Path(__file__).resolve().parents[2]
@@ -58,69 +57,61 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     r.close()
 
 
-def job_row(db: Database, job_id: int) -> Job:
+@pytest.mark.shipped  # learned/rl@2
+def test_a_worker_runs_a_flatten_job_over_the_wire(
+        rig_process: tuple[subprocess.Popen[bytes], dict], settings: Settings,
+        db: Database) -> None:
+    _, info = rig_process
+    with db.session(write=True) as s:
+        job_id = create_job(s, "flatten", {"policy": "learned/rl@2", "trials": 2, "max_ops": 3,
+                                           "seed_start": 5000}, created_by=None)[0].id
+    worker = subprocess.run([sys.executable, "-m", "cli", "worker", "--once"], cwd=ROOT,
+                            env=rig_env(info, settings.data_dir), capture_output=True,
+                            text=True, timeout=500, check=False)
+    assert worker.returncode == 0, worker.stderr[-3000:]
     with db.session() as s:
         job = s.get(Job, job_id)
-        assert job is not None
-        return job
+        assert job is not None and job.status == JobStatus.succeeded, job.error
+        trials = list(s.scalars(select(Trial).where(Trial.job_id == job_id)
+                                .order_by(Trial.index)))
+        steps = list(s.scalars(select(Step).join(Trial).where(Trial.job_id == job_id)))
+    assert [t.seed for t in trials] == [5000, 5001]  # the operator laid each trial's cloth
+    assert all(t.status == "done" and t.operations >= 1 for t in trials)
+    assert all(st.status == "ok" and st.stop_reason in ("force", "travel") for st in steps)
+    # The wrists' sensors were read over RDT: the pulls felt the cloth.
+    assert max(st.peak_force_n or 0.0 for st in steps) > 1.0
+    assert all(st.coverage_after is not None for st in steps)
 
 
-@pytest.mark.shipped  # learned/rl@2
-def test_a_worker_runs_a_flatten_job_over_the_wire_then_the_rig_gone_fails_one_in_words(
+def test_the_rig_gone_mid_job_fails_the_job_in_words(
         rig_process: tuple[subprocess.Popen[bytes], dict], settings: Settings,
         db: Database, tmp_path: Path) -> None:
-    """One worker on the rig: a whole flatten job with a shipped policy, then a job that the
-    rig goes away under (every device at once: the cable pulled)."""
     proc, info = rig_process
     with db.session(write=True) as s:
-        job_id = create_job(s, "flatten", {"policy": "learned/rl@2", "trials": 2, "max_ops": 1,
+        job_id = create_job(s, "flatten", {"policy": "random", "trials": 5, "max_ops": 3,
                                            "seed_start": 5000}, created_by=None)[0].id
-    log_path = tmp_path / "worker.log"
-    log = log_path.open("wb")
+    log = (tmp_path / "worker.log").open("wb")
     worker = subprocess.Popen([sys.executable, "-m", "cli", "worker"], cwd=ROOT,
                               env=rig_env(info, settings.data_dir), stdout=log, stderr=log)
     try:
-        def finished(job_id: int) -> Job | None:
-            assert worker.poll() is None, log_path.read_text()[-3000:]
-            job = job_row(db, job_id)
-            return job if job.status.finished else None
-
-        job = wait_for(lambda: finished(job_id), PATIENCE_S, "the flatten job")
-        assert isinstance(job, Job)
-        assert job.status == JobStatus.succeeded, job.error
-        with db.session() as s:
-            trials = list(s.scalars(select(Trial).where(Trial.job_id == job_id)
-                                    .order_by(Trial.index)))
-            steps = list(s.scalars(select(Step).join(Trial).where(Trial.job_id == job_id)))
-        assert [t.seed for t in trials] == [5000, 5001]  # the operator laid each trial's cloth
-        assert all(t.status == "done" and t.operations >= 1 for t in trials)
-        assert all(st.status == "ok" and st.stop_reason in ("force", "travel") for st in steps)
-        # The wrists' sensors were read over RDT: the pulls felt the cloth.
-        assert max(st.peak_force_n or 0.0 for st in steps) > 1.0
-        assert all(st.coverage_after is not None for st in steps)
-
-        with db.session(write=True) as s:
-            gone_id = create_job(s, "flatten", {"policy": "random", "trials": 5, "max_ops": 3,
-                                                "seed_start": 5002}, created_by=None)[0].id
-
-        def stepped() -> bool:
-            assert worker.poll() is None, log_path.read_text()[-3000:]
-            with db.session() as s:
-                if s.scalar(select(Step.id).join(Trial).where(Trial.job_id == gone_id)):
-                    return True
-            second = job_row(db, gone_id)
-            assert not second.status.finished, (second.status, second.error,
-                                                 log_path.read_text()[-3000:])
-            return False
-
         deadline = time.monotonic() + PATIENCE_S
-        while not stepped():  # the second job's first step
-            assert time.monotonic() < deadline, log_path.read_text()[-3000:]
+        while True:
+            with db.session() as s:
+                if s.scalar(select(Step.id).join(Trial).where(Trial.job_id == job_id)):
+                    break
+            assert time.monotonic() < deadline, (tmp_path / "worker.log").read_text()[-3000:]
             time.sleep(0.1)
         os.kill(proc.pid, signal.SIGKILL)  # every device at once: the cable pulled
-        gone = wait_for(lambda: finished(gone_id), PATIENCE_S, "the second job to end")
-        assert isinstance(gone, Job) and gone.status == JobStatus.failed
-        error = gone.error or ""
+        while True:
+            with db.session() as s:
+                job = s.get(Job, job_id)
+                assert job is not None
+                if job.status.finished:
+                    break
+            assert time.monotonic() < deadline + PATIENCE_S, "the job did not end"
+            time.sleep(0.2)
+        assert job.status == JobStatus.failed
+        error = job.error or ""
         assert "Traceback" not in error and error, error
         assert worker.poll() is None  # the worker lives on
     finally:
