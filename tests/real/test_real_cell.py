@@ -115,7 +115,7 @@ def test_a_worker_runs_a_flatten_job_on_the_real_cell(tmp_path: Path, settings: 
         cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr
     with db.session(write=True) as s:
-        job_id = create_job(s, "flatten", {"policy": "wrinkle", "trials": 1, "max_ops": 1},
+        job_id = create_job(s, "flatten", {"policy": "wrinkle", "trials": 1, "max_ops": 2},
                             created_by=None)[0].id
     env = {**os.environ, "MUJOCO_GL": "egl", "FLATCELL_DATA_DIR": str(settings.data_dir),
            "FLATCELL_CELL": "real", "FLATCELL_REAL_ARMS": "sim.twin:arms",
