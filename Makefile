@@ -56,10 +56,12 @@ test-fe: $(FE_STAMP)
 
 # pytest-xdist: PYTEST_WORKERS processes (4 on 2 cores: most of the slow tests wait on servers,
 # workers and browsers), one test file to a process at a time (a file's module fixtures are
-# shared by its tests). PYTEST_WORKERS=0 runs them in this process.
+# shared by its tests), in collection order: tests/conftest.py puts the heavy files first, and
+# --no-loadscope-reorder stops xdist from sorting the files by their number of tests instead.
+# PYTEST_WORKERS=0 runs them in this process.
 PYTEST_WORKERS ?= 4
 test-py: setup browser postgres
-	$(BIN)/pytest -n $(PYTEST_WORKERS) --dist loadfile
+	$(BIN)/pytest -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 # The frontend's API types (frontend/src/api-types.ts) are generated from the API's OpenAPI
 # document (frontend/openapi.json, backend/openapi.py) by openapi-typescript

@@ -81,8 +81,10 @@ def emulator(wrench: Wrench) -> Iterator[RdtEmulator]:
 
 
 def make_sensor(port: int, **kw: object) -> AtiRdtSensor:
+    # Limits far above a loaded machine's gaps (a 0.1 s stale limit once failed the tare test at
+    # load 9, the emulator's thread starved): the tests of staleness and of the start set their own.
     args: dict[str, object] = dict(counts_per_force=CPF, counts_per_torque=CPT, rate_hz=RATE,
-                                   stale_timeout_s=0.1)
+                                   stale_timeout_s=2.0, start_timeout_s=10.0)
     args.update(kw)
     return AtiRdtSensor("127.0.0.1", port, **args)  # type: ignore[arg-type]
 
