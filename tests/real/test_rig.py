@@ -26,6 +26,7 @@ from flatcell.jobs.service import create_job
 from flatcell.perception import perceive
 from real.cell import RealCell, real_cell
 from real.rig import Rig, rig_process as start_rig, rig_settings
+from sim.kinematics import DualArmKinematics
 from tests.helpers import PATIENCE_S
 
 pytestmark = [pytest.mark.heavy, pytest.mark.timeout(600)]
@@ -177,10 +178,15 @@ def test_a_stop_halts_a_running_pull_within_one_period(
         time.sleep(0.3)  # the driver streams on: the arms hold where they were
         q_then = stopped["q"]
         assert isinstance(q_then, dict)
-        moved = max(float(np.abs(rig.twin.joints(s) - q_then[s]).max()) for s in q_then)
-        # At most the one period already on the wire: the pull moves a pad ~0.8 mm a period
-        # (~1e-3 rad at these joints).
-        assert moved < 3e-3, moved
+        # At most the one period already on the wire, in pad travel: the pull moves a pad at
+        # most 0.8 mm a period (0.1 m/s for 8 ms). Joint angles are no measure of it: the same
+        # 0.8 mm is 1e-3 rad at one joint and 4e-3 at another, and under load the stop can
+        # return before the period on the wire is answered.
+        kin = DualArmKinematics()  # our own: the twin's Pinocchio data is its thread's
+        moved_mm = max(1e3 * float(np.linalg.norm(
+            kin.tcp_pose(s, rig.twin.joints(s)).translation
+            - kin.tcp_pose(s, q_then[s]).translation)) for s in q_then)
+        assert moved_mm < 1.2, f"a pad moved {moved_mm:.2f} mm after the stop returned"
         with pytest.raises(Exception, match="stopped"):
             cell.arms.travel({"left": np.array([-0.2, 0.0, 0.05])})
         cell.reset(5001)  # a new trial lifts the stop
