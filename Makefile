@@ -8,8 +8,12 @@ FE_BUILD := frontend/dist/index.html
 FE_SRC   := $(wildcard frontend/src/*.ts frontend/src/*.css) frontend/index.html frontend/vite.config.ts
 
 export MUJOCO_GL ?= egl
+# PYTHONDONTWRITEBYTECODE (set on some machines) makes every process compile its modules again,
+# and every pytest process rewrite and compile the tests' asserts again (8 CPU-s of its 16 s
+# collection): what make starts writes its bytecode.
+unexport PYTHONDONTWRITEBYTECODE
 
-.PHONY: setup run test checks test-py test-fe lint docs browser postgres migrate build clean fuzz api-types api-types-check
+.PHONY: setup run test checks test-py test-fe lint docs system browser postgres migrate build clean fuzz api-types api-types-check
 
 setup: $(PY_STAMP) $(FE_BUILD)
 
@@ -40,16 +44,18 @@ run: setup migrate
 	@echo ""
 	exec $(BIN)/flatcell up --workers 1
 
-# Debian's Chromium for the browser tests (Playwright drives it; its own download is not used).
-browser:
-	@command -v chromium >/dev/null || { apt-get update -qq && \
-		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
+# The Debian packages the tests need, in one apt-get: Chromium for the browser tests
+# (Playwright drives it; its own download is not used) and PostgreSQL's server binaries for the
+# tests on a real PostgreSQL (they start a throwaway server on 127.0.0.1; no system service).
+# `make browser` and `make postgres` are the same step.
+system:
+	@missing=""; \
+	command -v chromium >/dev/null || missing="chromium"; \
+	ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || missing="$$missing postgresql"; \
+	if [ -n "$$missing" ]; then apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; fi
 
-# Debian's PostgreSQL server binaries for the tests that run on a real PostgreSQL (the tests
-# start their own throwaway server on 127.0.0.1; no system service is used).
-postgres:
-	@ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || { apt-get update -qq && \
-		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq postgresql >/dev/null; }
+browser postgres: system
 
 test-fe: $(FE_STAMP)
 	cd frontend && npm test --silent
@@ -93,7 +99,10 @@ docs: $(PY_STAMP)
 checks: setup
 	$(MAKE) --no-print-directory -j2 --output-sync=target lint api-types-check docs test-fe
 
-test: checks
+# make test: the set-up's three parts at once (pip, npm, apt), then the checks, then pytest.
+test:
+	$(MAKE) --no-print-directory -j3 --output-sync=target setup system
+	$(MAKE) --no-print-directory checks
 	$(MAKE) --no-print-directory test-py
 
 # The hostile probe's settings for the API fuzz test (make test runs a smaller budget):

@@ -72,13 +72,15 @@ def pytest_runtest_protocol(item: pytest.Item) -> Iterator[None]:
     if not CPU_REPORT:
         yield
         return
-    (own, children), start = _cpu_s(), time.monotonic()
+    (own, children), start, began = _cpu_s(), time.monotonic(), time.time()
     yield
     own_after, children_after = _cpu_s()
     with open(CPU_REPORT, "a") as out:
         out.write(json.dumps({"id": item.nodeid, "self": round(own_after - own, 2),
                               "children": round(children_after - children, 2),
-                              "wall": round(time.monotonic() - start, 2)}) + "\n")
+                              "wall": round(time.monotonic() - start, 2),
+                              "began": round(began, 2),
+                              "worker": os.environ.get("PYTEST_XDIST_WORKER", "")}) + "\n")
 
 
 @pytest.fixture(scope="session")
