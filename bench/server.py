@@ -57,15 +57,18 @@ def api_server(data_dir: Path, database_url: str | None = None, *, start_timeout
 def wait_healthy(base: str, proc: subprocess.Popen[bytes], log: Path, timeout_s: float) -> None:
     """Until the API at ``base`` answers its health check; its log's end if it dies first."""
     deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            if httpx.get(f"{base}/api/health", timeout=2).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        if proc.poll() is not None or time.monotonic() > deadline:
-            raise RuntimeError(f"the API did not start: {last_lines(log)}")
-        time.sleep(0.1)
+    # One client for every poll: a new one per poll builds a TLS context (~40 ms of CPU) ten
+    # times a second while the API starts.
+    with httpx.Client(timeout=2) as client:
+        while True:
+            try:
+                if client.get(f"{base}/api/health").status_code == 200:
+                    return
+            except httpx.TransportError:
+                pass
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"the API did not start: {last_lines(log)}")
+            time.sleep(0.1)
 
 
 def last_lines(path: Path, n: int = 40) -> str:

@@ -65,8 +65,9 @@ COUNTS = 1_000_000.0  # the emulated sensors' counts per N and per N·m
 RDT_RATE_HZ = 500.0  # the emulated sensors' stream (an Axia80 streams up to 7.9 kHz)
 # The emulated controllers' slave-mode watchdog. The emulator's default is 3 periods (24 ms),
 # and its own tests hold the driver to that; the rig shares two cores between the twin, four
-# device servers and the cell's code, where a thread can wait longer than that for the CPU.
-WATCHDOG_S = 0.25
+# device servers and the cell's code, where a thread can wait longer than that for the CPU
+# (254 ms once, with six test processes on two cores: the limit was 250 ms then).
+WATCHDOG_S = 1.0
 
 
 @dataclass
