@@ -99,11 +99,19 @@ docs: $(PY_STAMP)
 checks: setup
 	$(MAKE) --no-print-directory -j2 --output-sync=target lint api-types-check docs test-fe
 
-# make test: the set-up's three parts at once (pip, npm, apt), then the checks, then pytest.
+# make test: the set-up's three parts at once (pip, npm, apt), then the checks beside pytest:
+# pytest leaves about 15% of the two cores idle (its tests wait on servers, workers and
+# browsers) and the checks' ~70 CPU-seconds fill it. pytest prints as it runs; the checks'
+# output comes when pytest ends. Either failing fails make test.
 test:
 	$(MAKE) --no-print-directory -j3 --output-sync=target setup system
-	$(MAKE) --no-print-directory checks
-	$(MAKE) --no-print-directory test-py
+	@log=$$(mktemp); trap 'rm -f "$$log"' EXIT; \
+	$(MAKE) --no-print-directory checks >"$$log" 2>&1 & checks=$$!; \
+	$(MAKE) --no-print-directory test-py; tests=$$?; \
+	wait $$checks; checked=$$?; \
+	echo "---- make checks ($$( [ $$checked -eq 0 ] && echo passed || echo FAILED)) ----"; \
+	cat "$$log"; \
+	[ $$tests -eq 0 ] && [ $$checked -eq 0 ]
 
 # The hostile probe's settings for the API fuzz test (make test runs a smaller budget):
 # 200 cases per operation and phase, 200 stateful scenarios per role. docs/api-limits.md
