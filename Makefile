@@ -66,8 +66,14 @@ test-fe: $(FE_STAMP)
 # --no-loadscope-reorder stops xdist from sorting the files by their number of tests instead.
 # PYTEST_WORKERS=0 runs them in this process.
 PYTEST_WORKERS ?= 4
+# The plugins the tests use, by name: loaded from their entry points, pytest rewrites the asserts
+# of each installed plugin's whole package (schemathesis, hypothesis, anyio: 360 modules), about
+# 5 CPU-s of each process's 13 s collection on a fresh clone.
+PYTEST_PLUGINS_USED := -p xdist.plugin -p xdist.looponfail -p pytest_timeout \
+	-p _hypothesis_pytestplugin -p schemathesis.pytest.plugin
 test-py: setup browser postgres
-	$(BIN)/pytest -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder
+	PYTEST_DISABLE_PLUGIN_AUTOLOAD=1 $(BIN)/pytest $(PYTEST_PLUGINS_USED) \
+		-n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 # The frontend's API types (frontend/src/api-types.ts) are generated from the API's OpenAPI
 # document (frontend/openapi.json, backend/openapi.py) by openapi-typescript

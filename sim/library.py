@@ -4,6 +4,7 @@ instead of regenerating it (the seed still decides which, and the two are bit-id
 from __future__ import annotations
 
 import hashlib
+import os
 from dataclasses import asdict
 from pathlib import Path
 
@@ -36,8 +37,8 @@ def load(path: Path) -> np.ndarray | None:
 
 
 def store(path: Path, state: np.ndarray) -> None:
-    """Written whole or not at all: several workers may fill the same library."""
+    """Written whole or not at all: several workers (processes) may fill the same library."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{id(state)}.tmp.npz")
+    tmp = path.with_suffix(f".{os.getpid()}.{id(state)}.tmp.npz")
     np.savez(tmp, state=state)
     tmp.replace(path)

@@ -16,6 +16,7 @@ for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 import json
 import resource
 import shutil
+import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -30,7 +31,7 @@ from flatcell.config import Settings
 from flatcell.db.migrate import upgrade
 from flatcell.db.session import Database
 from flatcell.storage import Store
-from tests.helpers import client, running_server
+from tests.helpers import SIM_LIBRARY_ENV, client, running_server
 
 # pytest-timeout's limits (the ini's `timeout` and each `timeout` mark) are written for this
 # machine alone; a machine several times slower, or this one under other work, must not fail on
@@ -54,6 +55,26 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.config.getini("timeout") or 0)
         if base > 0:
             item.add_marker(pytest.mark.timeout(base * TIMEOUT_FACTOR), append=False)
+
+
+# One simulator state library for the run (tests.helpers.shared_sim_library): made by the first
+# process (the xdist controller, whose workers inherit the variable) and removed by it at the
+# end; a folder the variable already names is used and kept (a cache across runs).
+_MADE_LIBRARY = pytest.StashKey[Path]()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if not os.environ.get(SIM_LIBRARY_ENV):
+        path = Path(tempfile.mkdtemp(prefix="flatcell-test-sim-library-"))
+        os.environ[SIM_LIBRARY_ENV] = str(path)
+        config.stash[_MADE_LIBRARY] = path
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    made = config.stash.get(_MADE_LIBRARY, None)
+    if made is not None:
+        shutil.rmtree(made, ignore_errors=True)
+        os.environ.pop(SIM_LIBRARY_ENV, None)
 
 
 # FLATCELL_TEST_CPU=FILE: each test's CPU-seconds, its process's and its finished children's

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import ssl
 import threading
@@ -17,9 +18,31 @@ import uvicorn
 
 from flatcell.config import Settings
 from flatcell.images import encode_png
+from flatcell.storage import Store
 from flatcell.synth import synth_fabric
 
 PATIENCE_S = 300.0  # how long a test waits for a condition: far above a slow machine's need
+
+
+# The test run's one simulator state library (tests/conftest.py makes it, or names the folder
+# this variable already names): every test process shares it.
+SIM_LIBRARY_ENV = "FLATCELL_TEST_SIM_LIBRARY"
+
+
+def shared_sim_library() -> Path:
+    """The run's simulator state library: a start that one test settled, the next loads
+    (bit-identical, as tests/sim/test_sim_cell.py holds) instead of settling it again, about
+    1.4 CPU-s a start. Many tests start from the same few seeds."""
+    return Path(os.environ[SIM_LIBRARY_ENV])
+
+
+def share_sim_library(data_dir: Path) -> None:
+    """The data dir's simulator library (``Store.sim_library``, what its workers and cells
+    use) is the run's shared one, unless the data dir has one of its own already."""
+    link = Store(data_dir).sim_library
+    if not link.exists() and not link.is_symlink():
+        link.parent.mkdir(parents=True, exist_ok=True)
+        link.symlink_to(shared_sim_library(), target_is_directory=True)
 
 
 @contextmanager

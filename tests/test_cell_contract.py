@@ -28,6 +28,7 @@ from flatcell.episode import Episode, Seeing
 from flatcell.policies import make_policy
 from real.charuco import calibrate_table
 from sim.charuco import DEFAULT_BOARD, render_board
+from tests.helpers import share_sim_library
 from worker.cells import CELLS, make_cell
 
 pytestmark = pytest.mark.heavy
@@ -54,6 +55,7 @@ def cell(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactor
     settings = Settings(data_dir=tmp_path, cell=request.param, real_arms="sim.twin:arms",
                         real_camera=str(tmp_path / "twin" / "frames" / "%06d.png"),
                         real_calibration=calibration_file, full_area_px=16300)
+    share_sim_library(tmp_path)
     made = make_cell(settings)
     yield made
     made.close()

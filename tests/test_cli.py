@@ -14,11 +14,13 @@ import pytest
 
 from flatcell.config import Settings
 from flatcell.synth import synth_fabric
+from tests.helpers import share_sim_library
 
 pytestmark = pytest.mark.heavy
 
 
 def run(settings: Settings, *args: str, ok: bool = True) -> subprocess.CompletedProcess[str]:
+    share_sim_library(settings.data_dir)
     env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir)}
     env.pop("FLATCELL_DATABASE_URL", None)
     proc = subprocess.run([sys.executable, "-m", "cli", *args], env=env,

@@ -14,6 +14,7 @@ import pytest
 
 from flatcell.policies.learned import LearnedPolicy
 from flatcell.policies.shipped import SHIPPED
+from tests.helpers import shared_sim_library
 
 pytestmark = pytest.mark.heavy
 
@@ -40,7 +41,7 @@ def test_a_student_is_distilled_packed_and_acts_on_a_varied_picture(tmp_path: Pa
     from flatcell.episode import Seeing
     from sim.cell import SimCell
 
-    cell = SimCell("I")
+    cell = SimCell("I", library=shared_sim_library())
     try:
         obs = cell.reset(5004, appearance="varied")
         seen = Seeing()(obs)

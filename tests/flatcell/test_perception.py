@@ -16,6 +16,7 @@ from flatcell.config import Settings
 from flatcell.perception import Perception, PerceptionSettings, perceive
 from flatcell.synth import synth_fabric
 from flatcell.vision.segment import NoFabricError
+from tests.helpers import shared_sim_library
 
 FULL = 16_384  # the flat fabric's area in pixels (Settings' default)
 
@@ -157,7 +158,7 @@ def test_a_float_image_is_refused() -> None:
 def rendered() -> Iterator[tuple[Perception, float]]:
     from sim.cell import SimCell
 
-    cell = SimCell("I")
+    cell = SimCell("I", library=shared_sim_library())
     try:
         obs = cell.reset(5001, "I", "buckles")
         yield (perceive(obs.image, full_area_px=cell.full_area_px),
@@ -182,7 +183,7 @@ def test_a_stored_outline_gives_back_a_background_models_mask() -> None:
     from flatcell.vision.segment import mask_iou
     from sim.cell import SimCell
 
-    cell = SimCell("I")
+    cell = SimCell("I", library=shared_sim_library())
     try:
         obs = cell.reset(5002, "I", "buckles", "wood-floor")
         seen = perceive(obs.image, full_area_px=obs.full_area_px, background=obs.background)

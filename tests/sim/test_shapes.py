@@ -14,6 +14,7 @@ from sim.library import library_key
 from sim.scene import SceneConfig
 from sim.shapes import SHAPES, piece
 from sim.states import COVERAGE_WINDOW
+from tests.helpers import shared_sim_library
 
 pytestmark = pytest.mark.heavy
 
@@ -57,7 +58,7 @@ def test_a_piece_is_a_new_library_folder_and_the_squares_keeps_its_name() -> Non
 
 @pytest.fixture(scope="module")
 def shaped() -> SimCell:
-    return SimCell("I")
+    return SimCell("I", library=shared_sim_library())
 
 
 @pytest.mark.parametrize("name", ["circle", "shirt-front"])

@@ -13,11 +13,13 @@ from flatcell.config import Settings
 from flatcell.db.models import JobStatus
 from flatcell.db.session import Database
 from flatcell.jobs.service import claim, create_job, get_job
+from tests.helpers import share_sim_library
 from worker.runner import Worker
 
 
 def run_job(settings: Settings, db: Database, kind: str, params: dict) -> int:
     """Create a job, claim it for an in-process worker and run it; it must succeed."""
+    share_sim_library(settings.data_dir)
     with db.session(write=True) as s:
         job_id = create_job(s, kind, params, created_by=None)[0].id
     w = Worker(settings, worker_id="test-worker")
@@ -41,6 +43,7 @@ def start_worker(settings: Settings, *, lease_s: float = 2.0, once: bool = False
     data dir, the same database); ``env``: more settings. ``viewer=False``: without its 3-D
     viewer (a viser server fed the cell's frames: CPU-seconds that a test of something else
     need not spend)."""
+    share_sim_library(data_dir or settings.data_dir)
     env = {**os.environ, "FLATCELL_DATA_DIR": str(data_dir or settings.data_dir),
            "MUJOCO_GL": "egl", **({} if viewer else {"FLATCELL_VIEWER_ENABLED": "false"}),
            **(env or {})}

@@ -21,13 +21,14 @@ from flatcell.control.safety import (
 )
 from flatcell.perception import perceive
 from sim.cell import OperationConfig, SimCell
+from tests.helpers import shared_sim_library
 
 pytestmark = pytest.mark.heavy
 
 
 @pytest.fixture(scope="module")
 def cell() -> Iterator[SimCell]:
-    c = SimCell("I")
+    c = SimCell("I", library=shared_sim_library())
     yield c
     c.close()
 

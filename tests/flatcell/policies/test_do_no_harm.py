@@ -18,13 +18,14 @@ from flatcell.policies import learned
 from flatcell.policies.learned import LearnedPolicy
 from flatcell.policies.shipped import SHIPPED
 from sim.cell import SimCell
+from tests.helpers import shared_sim_library
 
 RL2 = next(s for s in SHIPPED if (s.name, s.version) == ("rl", 2))
 
 
 @pytest.fixture(scope="module")
 def cell() -> Iterator[SimCell]:
-    c = SimCell("I")
+    c = SimCell("I", library=shared_sim_library())
     yield c
     c.close()
 

@@ -15,6 +15,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from flatcell.perception import Perception, perceive
 from flatcell.policies.learned import LearnedPolicy
 from flatcell.policies.shipped import SHIPPED
+from tests.helpers import shared_sim_library
 
 IL = SHIPPED[0]
 
@@ -23,7 +24,7 @@ IL = SHIPPED[0]
 def seen() -> Iterator[Perception]:
     from sim.cell import SimCell
 
-    cell = SimCell("I")
+    cell = SimCell("I", library=shared_sim_library())
     try:
         yield perceive(cell.reset(5001).image, full_area_px=cell.full_area_px)
     finally:
