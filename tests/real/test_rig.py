@@ -160,12 +160,26 @@ def test_a_stop_halts_a_running_pull_within_one_period(
         stopped: dict[str, object] = {}
 
         def stop_when_pulling() -> None:
+            # In the pull, not the press: the pads hold the cloth and have moved 2 mm apart
+            # (the pull moves a pad up to 0.8 mm a period; the press moves down, 2 mm a
+            # period, and a stop there may let one such period through).
+            kin = DualArmKinematics()  # this thread's own: Pinocchio's data is not shared
+
+            def apart() -> float:
+                left, right = (kin.tcp_pose(s, rig.twin.joints(s)).translation
+                               for s in ("left", "right"))
+                return float(np.linalg.norm((left - right)[:2]))
+
             deadline = time.monotonic() + PATIENCE_S
-            while not any(rig.twin._gripped.values()):  # the pads hold the cloth: the pull
+            while not any(rig.twin._gripped.values()):
                 if time.monotonic() > deadline:
                     return
                 time.sleep(0.002)
-            time.sleep(0.05)
+            start = apart()
+            while apart() < start + 0.002:
+                if time.monotonic() > deadline:
+                    return
+                time.sleep(0.002)
             stopped["periods"] = rig.twin.periods
             cell.stop("stopped by sam: test")
             stopped["q"] = {s: rig.twin.joints(s) for s in ("left", "right")}
