@@ -25,7 +25,8 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -158,6 +159,19 @@ class SafeDualArm:
         self._halt()
         return error
 
+    @contextmanager
+    def _a_stop_wins(self) -> Iterator[None]:
+        """A driver call that fails because a stop from another thread halted the arms
+        meanwhile (the stop came after `_check_stop` let the command through) raises the
+        stop, not the driver's refusal: the operation ends `stopped`, as it does when the stop
+        comes a moment earlier."""
+        try:
+            yield
+        except Exception as exc:
+            if self._stop.is_set():
+                raise Stopped(f"stopped: {self._stop_reason}") from exc
+            raise
+
     def _check_stop(self) -> None:
         if self._stop.is_set():
             raise Stopped(f"stopped: {self._stop_reason}")
@@ -211,7 +225,8 @@ class SafeDualArm:
         if self.limits.dry_run:
             self._dry.update({s: p.copy() for s, p in clean.items()})
         else:
-            self.inner.travel(clean)
+            with self._a_stop_wins():
+                self.inner.travel(clean)
         self._check_stop()  # a stop during the move
         for side, p in clean.items():
             self._last[side] = p
@@ -226,7 +241,8 @@ class SafeDualArm:
         if self.limits.dry_run:
             self._dry.update({s: p.copy() for s, p in clean.items()})
         else:
-            self.inner.servo(clean)
+            with self._a_stop_wins():
+                self.inner.servo(clean)
         self._last.update(clean)
 
     def tick(self, n: int = 1) -> None:
@@ -234,7 +250,8 @@ class SafeDualArm:
         if self.limits.dry_run:
             time.sleep(self.control_period_s * n)
         else:
-            self.inner.tick(n)
+            with self._a_stop_wins():
+                self.inner.tick(n)
         self._check_stop()
         for side in SIDES:  # a force the pull did not ask for (during a move, a hold)
             self._check_force(side, self.inner.wrench(side))

@@ -21,6 +21,7 @@ import pytest
 
 from flatcell.config import Settings
 from flatcell.control import SIDES, DualArm, PressPull, PressPullConfig, Unreachable
+from flatcell.control.safety import SafeDualArm, Stopped
 from real.cell import load_factory
 from real.denso import build
 from real.denso.arm import Rc8Arm, ServoError
@@ -421,6 +422,32 @@ def test_travel_puts_each_pad_where_asked_pointing_down(
         with pytest.raises(Unreachable, match="right arm"):
             arms.travel({"right": np.array([3.0, 0.0, 0.0])})
         assert arms.surface_height(np.zeros(2)) is None
+    finally:
+        arms.close()
+
+
+def test_a_stop_after_the_safety_check_ends_the_command_stopped_not_refused(
+        two_emulators: dict[str, BcapEmulator], monkeypatch: pytest.MonkeyPatch) -> None:
+    """A person's stop comes from another thread. When it lands after the safety layer let a
+    target through and before the driver takes it, the halted driver refuses the target; the
+    command still ends with the stop (the operation's `stopped`), not the driver's refusal.
+    (Seen once in 20 runs of the rig's stop test under load, as a ServoError out of a pull.)"""
+    arms = build(settings_for(two_emulators))
+    arms.connect()
+    safe = SafeDualArm(arms)
+    try:
+        safe.travel({"left": np.array([-0.2, 0.05, 0.03]), "right": np.array([0.25, -0.1, 0.05])})
+        servo = arms.servo
+
+        def stop_lands_here(targets: dict[str, np.ndarray]) -> None:
+            safe.stop("stopped by sam: test")  # what the other thread does, at this instant
+            servo(targets)
+
+        monkeypatch.setattr(arms, "servo", stop_lands_here)
+        with pytest.raises(Stopped, match="stopped by sam") as caught:
+            safe.servo({"left": np.array([-0.2, 0.05, 0.029])})
+        assert isinstance(caught.value.__cause__, ServoError)  # the driver did refuse it
+        assert "halted" in str(caught.value.__cause__)
     finally:
         arms.close()
 
