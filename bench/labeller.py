@@ -59,6 +59,7 @@ from flatcell.perception import PerceptionSettings, perceive
 from flatcell.policies.shipped import register_shipped
 from flatcell.policies.wrinkle import WrinkleBaseline
 from flatcell.storage import Store
+from sim import library
 
 SUGGESTER = "learned/il@1"
 LOOK_S, CLICK_S = 0.5, 0.35  # a practised person: find the fold, aim and click a point
@@ -298,9 +299,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         upgrade(settings.database_url)
         db = Database(settings)
         store = Store(data)
-        LIBRARY_CACHE.mkdir(parents=True, exist_ok=True)  # settled starts, kept between runs
-        store.sim_library.parent.mkdir(parents=True, exist_ok=True)
-        store.sim_library.symlink_to(LIBRARY_CACHE, target_is_directory=True)
+        library.link(store.sim_library, LIBRARY_CACHE)  # settled starts, kept between runs
         with db.session(write=True) as s:
             register_shipped(s, data)
             keys = {name: create_key(s, name, "demonstrator")[1]

@@ -36,6 +36,17 @@ def load(path: Path) -> np.ndarray | None:
     return np.load(path)["state"] if path.exists() else None
 
 
+def link(library: Path, shared: Path) -> None:
+    """Make a data dir's library folder (``Store.sim_library``) a link to ``shared``, a library
+    kept across data dirs (the labeller bench's cache, the test run's one library), unless the
+    folder exists already. Settled states depend only on the key, so any data dir may share."""
+    if library.exists() or library.is_symlink():
+        return
+    shared.mkdir(parents=True, exist_ok=True)
+    library.parent.mkdir(parents=True, exist_ok=True)
+    library.symlink_to(shared, target_is_directory=True)
+
+
 def store(path: Path, state: np.ndarray) -> None:
     """Written whole or not at all: several workers (processes) may fill the same library."""
     path.parent.mkdir(parents=True, exist_ok=True)

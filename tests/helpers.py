@@ -20,6 +20,7 @@ from flatcell.config import Settings
 from flatcell.images import encode_png
 from flatcell.storage import Store
 from flatcell.synth import synth_fabric
+from sim import library
 
 PATIENCE_S = 300.0  # how long a test waits for a condition: far above a slow machine's need
 
@@ -39,10 +40,7 @@ def shared_sim_library() -> Path:
 def share_sim_library(data_dir: Path) -> None:
     """The data dir's simulator library (``Store.sim_library``, what its workers and cells
     use) is the run's shared one, unless the data dir has one of its own already."""
-    link = Store(data_dir).sim_library
-    if not link.exists() and not link.is_symlink():
-        link.parent.mkdir(parents=True, exist_ok=True)
-        link.symlink_to(shared_sim_library(), target_is_directory=True)
+    library.link(Store(data_dir).sim_library, shared_sim_library())
 
 
 @contextmanager
