@@ -160,6 +160,10 @@ class CellViewer:
         # about 0.3 s of CPU a frame in a browser without a GPU (software WebGL) even when idle.
         # The cell reads as well without them; our own two lights cast none.
         scene.configure_default_lights(cast_shadow=False)
+        # Nor is the default environment map (image-based lighting) used: it is about 60% of
+        # each frame in software WebGL (0.33 → 0.12 CPU-s a frame in a 1000 × 700 page in
+        # headless Chromium, measured), and the cell looks the same under its own lights.
+        scene.configure_environment_map(None)
         scene.add_light_ambient("/light/ambient", intensity=0.6)
         scene.add_light_directional("/light/key", intensity=1.6, position=(0.9, -0.7, 1.3))
         # Fixed geometry (table, frame): one node per geom, in world coordinates.

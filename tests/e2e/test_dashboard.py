@@ -61,7 +61,10 @@ def test_supervisor_follows_a_flatten_job_and_replays_an_operation(  # type: ign
             expect(page.locator("#viewer-status")).to_have_text(
                 "No worker with a 3D viewer is running")
             expect(page.locator("#table2 tbody")).to_have_text("No rows")
-            worker = start_worker(settings, log=log)
+            # Its viewer sends 2 frames a second, not 30: this browser renders WebGL in
+            # software, a frame as fast as they come, and at 30 it takes a whole core for as
+            # long as the job runs. What is asserted (live, replay) does not depend on the rate.
+            worker = start_worker(settings, log=log, env={"FLATCELL_VIEWER_FPS": "2"})
             # The worker registers its viewer; the panel finds it without a reload.
             frame = page.locator("section#viewer3d iframe#viewer")
             expect(frame).to_have_attribute("src", re.compile(r"^/viewer/[^/]+/t/v1\.[^/]+/$"),
