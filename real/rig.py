@@ -399,15 +399,18 @@ class Rig:
 
 @contextlib.contextmanager
 def rig_process(folder: Path, *, env: dict[str, str] | None = None,
-                start_timeout_s: float = 300.0
+                library: Path | None = None, start_timeout_s: float = 300.0
                 ) -> Iterator[tuple[subprocess.Popen[bytes], dict[str, Any]]]:
     """`python -m real.rig` as its own process (its output in ``folder``/rig.log), once its
-    rig.json is written; yields the process and what rig.json holds, and ends it after."""
+    rig.json is written; yields the process and what rig.json holds, and ends it after.
+    ``library``: the twin's simulator state library (``--library``)."""
     folder.mkdir(parents=True, exist_ok=True)
     log_path = folder / "rig.log"
+    args = [sys.executable, "-m", "real.rig", "--folder", str(folder)]
+    if library is not None:
+        args += ["--library", str(library)]
     with log_path.open("wb") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "real.rig", "--folder", str(folder)],
-                                env=env, stdout=log, stderr=log)
+        proc = subprocess.Popen(args, env=env, stdout=log, stderr=log)
         try:
             deadline = time.monotonic() + start_timeout_s
             while not (folder / "rig.json").exists():

@@ -27,7 +27,7 @@ from flatcell.perception import perceive
 from real.cell import RealCell, real_cell
 from real.rig import Rig, rig_process as start_rig, rig_settings
 from sim.kinematics import DualArmKinematics
-from tests.helpers import PATIENCE_S
+from tests.helpers import PATIENCE_S, shared_sim_library
 
 pytestmark = [pytest.mark.heavy, pytest.mark.timeout(600)]
 ROOT = Path(__file__).resolve().parents[2]
@@ -43,16 +43,17 @@ def rig_env(info: dict, data_dir: Path, **more: str) -> dict[str, str]:
 @pytest.fixture
 def rig_process(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[bytes], dict]]:
     """`python -m real.rig` as its own process, as a lab would start its test rig."""
-    with start_rig(tmp_path / "rig", start_timeout_s=PATIENCE_S) as (proc, info):
+    with start_rig(tmp_path / "rig", library=shared_sim_library(),
+                   start_timeout_s=PATIENCE_S) as (proc, info):
         yield proc, info
 
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     """This module's in-process rig (tests/real/conftest.py's, shared by its tests), seed 5001
-    laid; with a state library, so each later lay of 5001 is loaded, not settled again."""
+    laid; with the run's state library, so each lay of a start settled before is loaded."""
     folder = tmp_path_factory.mktemp("rig")
-    r = Rig(folder / "rig", library=folder / "library")
+    r = Rig(folder / "rig", library=shared_sim_library())
     r.start(5001)
     yield r
     r.close()
