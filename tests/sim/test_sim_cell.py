@@ -14,6 +14,7 @@ from flatcell.vision.segment import segment
 from sim.cell import OperationConfig, SimCell
 from sim.oracle import Oracle
 from sim.states import VERTEX_RADIUS_M, Band, buckle
+from tests.helpers import shared_sim_library
 
 pytestmark = pytest.mark.heavy
 
@@ -93,7 +94,7 @@ def test_the_travel_limit_stops_a_pull_that_never_reaches_the_force() -> None:
     # The safety layer's force limit would abort this pull first (the next test): lifted here.
     weak = SimCell("I", operation=OperationConfig(
         motion=PressPullConfig(target_force_n=1e6, travel_limit_m=0.03),
-        safety=SafetyLimits(max_force_n=1e6)))
+        safety=SafetyLimits(max_force_n=1e6)), library=shared_sim_library())
     weak.reset(2)
     outcome = weak.execute(Action(left=(100.0, 128.0), right=(156.0, 128.0)))
     assert outcome.stop_reason == "travel" and outcome.travel_m == pytest.approx(0.03, abs=1e-3)
@@ -104,7 +105,8 @@ def test_the_force_limit_aborts_a_pull_that_pulls_on_past_its_target() -> None:
     """A controller that would pull on and on (no force target): the safety layer halts it
     at FLATCELL_SAFETY_MAX_FORCE_N, lets go and sends the arms home."""
     runaway = SimCell("I", operation=OperationConfig(
-        motion=PressPullConfig(target_force_n=1e6, travel_limit_m=0.03)))
+        motion=PressPullConfig(target_force_n=1e6, travel_limit_m=0.03)),
+        library=shared_sim_library())
     runaway.reset(2)
     outcome = runaway.execute(Action(left=(100.0, 128.0), right=(156.0, 128.0)))
     assert not outcome.ok and outcome.stop_reason == "force_limit"

@@ -76,7 +76,8 @@ def test_a_sudden_change_of_step_is_refused(cell: SimCell) -> None:
 
 def test_a_force_over_the_limit_aborts_the_pull() -> None:
     """The pull's press reaches 3 N: with the limit at 1 N the operation ends force_limit."""
-    strict = SimCell("I", operation=OperationConfig(safety=SafetyLimits(max_force_n=1.0)))
+    strict = SimCell("I", operation=OperationConfig(safety=SafetyLimits(max_force_n=1.0)),
+                     library=shared_sim_library())
     try:
         strict.reset(5001)
         out = strict.execute(middle_action(strict))
