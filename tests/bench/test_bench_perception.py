@@ -9,16 +9,13 @@ import pytest
 
 from flatcell.appearances import APPEARANCE_SETS
 from tests.bench.helpers import bench_json
-from tests.helpers import share_sim_library
 
 pytestmark = pytest.mark.heavy
 
 
 def test_perception_bench_scores_every_set_and_refuses_the_bad_frames(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("FLATCELL_DATA_DIR", str(tmp_path))  # its state library goes there
-    share_sim_library(tmp_path)  # the run's: the start may be settled already
-    figures = bench_json("perception")
+        tmp_path: Path) -> None:
+    figures = bench_json("perception", tmp_path)  # the run's library: the start may be settled
     assert figures["seeds"] == 1  # --quick: the first table2 start, as each set draws it
     for name in APPEARANCE_SETS:
         row = figures[name]

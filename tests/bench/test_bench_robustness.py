@@ -4,16 +4,11 @@ confidence check refused."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
 import pytest
 
 from flatcell.appearances import CLEAN, HELD_OUT
 from flatcell.config import Settings
-from tests.bench.helpers import NO_GL_ENV
-from tests.helpers import share_sim_library
+from tests.bench.helpers import bench_json
 
 pytestmark = pytest.mark.heavy
 
@@ -21,17 +16,12 @@ pytestmark = pytest.mark.heavy
 @pytest.mark.shipped  # the shipped policies registered, as `flatcell bootstrap` leaves them
 def test_robustness_bench_rows_per_set_and_the_old_pipeline_refused_on_the_floor(
         settings: Settings) -> None:
-    share_sim_library(settings.data_dir)
     # --quick: the first policy and the first two sets (clean, then the first held-out one).
     # The policy trained on varied pictures, with the old pipeline beside it: it acts in one
     # operation on both sets, so the smoke run is short.
-    env = {**NO_GL_ENV, "FLATCELL_DATA_DIR": str(settings.data_dir),
-           "FLATCELL_BENCH_POLICIES": "learned/rl@3", "FLATCELL_BENCH_OLD": "learned/rl@3"}
-    env.pop("FLATCELL_DATABASE_URL", None)
-    proc = subprocess.run([sys.executable, "-m", "cli", "bench", "robustness", "--json",
-                           "--quick"], capture_output=True, text=True, timeout=800, env=env)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    figures = json.loads(proc.stdout)
+    figures = bench_json("robustness", settings.data_dir,
+                         FLATCELL_BENCH_POLICIES="learned/rl@3",
+                         FLATCELL_BENCH_OLD="learned/rl@3")
     assert figures["seeds"] == 1
     held_out = HELD_OUT[0]
     rows = {(r["appearance"], r["perception"]): r for r in figures["rows"]}
