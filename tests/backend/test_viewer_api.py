@@ -101,7 +101,8 @@ def test_a_viewer_token_lets_the_sandboxed_frame_in(server: str, keys, settings:
         for cookie in r.headers.get_list("set-cookie"):
             assert keys.supervisor not in cookie and "max-age=0" in cookie.lower(), cookie
         token = body["token"]
-        assert keys.supervisor not in token and keys.supervisor.split("_")[2] not in token
+        assert keys.supervisor not in token
+        assert keys.supervisor.split("_", 2)[2] not in token  # the secret: it may hold "_"
         # The token alone (in the path: the sandboxed page sends no header and no cookie).
         r = browser.get(f"/viewer/{worker}/t/{token}/")
         assert r.status_code == 200 and "<title>Viser</title>" in r.text

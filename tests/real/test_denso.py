@@ -250,13 +250,15 @@ def test_a_controller_killed_mid_stream_is_a_clear_error_not_a_hang() -> None:
 
 
 def test_after_a_dropped_link_reconnect_resumes(emulator: BcapEmulator) -> None:
-    emulator.watchdog_s = 0.024
     arm = arm_for(emulator)
     try:
         arm.connect()
         arm.start_servo()
         arm.wait_periods(3)
         emulator.drop_connections()  # a cable pulled; the controller lives on
+        # A short watchdog only from the drop on: no slvMove can come now, so it trips, and a
+        # stall of a loaded machine before the drop (750 ms was seen) cannot trip it first.
+        emulator.watchdog_s = 0.024
         with pytest.raises(ServoError, match="lost the controller"):
             for _ in range(int(PATIENCE_S / arm.period_s)):
                 arm.wait_periods(1)
