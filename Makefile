@@ -13,7 +13,7 @@ export MUJOCO_GL ?= egl
 # collection): what make starts writes its bytecode.
 unexport PYTHONDONTWRITEBYTECODE
 
-.PHONY: setup run test checks test-py test-fe lint docs system browser postgres migrate build clean fuzz api-types api-types-check
+.PHONY: setup run test checks checks-py test-py test-fe lint docs system browser postgres migrate build clean fuzz api-types api-types-check
 
 setup: $(PY_STAMP) $(FE_BUILD)
 
@@ -103,16 +103,21 @@ docs: $(PY_STAMP)
 
 # The checks run two at a time (mypy alone takes 40 s of one core), then the tests.
 checks: setup
-	$(MAKE) --no-print-directory -j2 --output-sync=target lint api-types-check docs test-fe
+	$(MAKE) --no-print-directory -j2 --output-sync=target checks-py test-fe
 
-# make test: the set-up's three parts at once (pip, npm, apt), then the checks beside pytest:
+# The checks that need the venv.
+checks-py: setup
+	$(MAKE) --no-print-directory -j2 --output-sync=target lint api-types-check docs
+
+# make test: the set-up's three parts at once (pip, npm, apt) with Vitest (it needs only npm's
+# part, and pip's ~60 s on one core leave the other idle), then the other checks beside pytest:
 # pytest leaves about 15% of the two cores idle (its tests wait on servers, workers and
-# browsers) and the checks' ~70 CPU-seconds fill it. pytest prints as it runs; the checks'
+# browsers) and the checks' ~50 CPU-seconds fill it. pytest prints as it runs; the checks'
 # output comes when pytest ends. Either failing fails make test.
 test:
-	$(MAKE) --no-print-directory -j3 --output-sync=target setup system
+	$(MAKE) --no-print-directory -j3 --output-sync=target setup system test-fe
 	@log=$$(mktemp); trap 'rm -f "$$log"' EXIT; \
-	$(MAKE) --no-print-directory checks >"$$log" 2>&1 & checks=$$!; \
+	$(MAKE) --no-print-directory checks-py >"$$log" 2>&1 & checks=$$!; \
 	$(MAKE) --no-print-directory test-py; tests=$$?; \
 	wait $$checks; checked=$$?; \
 	echo "---- make checks ($$( [ $$checked -eq 0 ] && echo passed || echo FAILED)) ----"; \

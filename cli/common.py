@@ -39,16 +39,32 @@ def database() -> Database:
 
 
 @contextmanager
-def session(*, write: bool = False) -> Iterator[Session]:
-    """A database session for one command; a refusal becomes a clear error and exit code 2."""
+def refusals() -> Iterator[None]:
+    """Our refusals and the database's errors (no tables yet, locked, unreachable) as one line
+    and exit code 2, not a traceback; a database without its tables says what to run."""
+    from sqlalchemy.exc import OperationalError, ProgrammingError
+
     from flatcell.errors import FlatcellError
 
-    db = database()
     try:
-        with db.session(write=write) as s:
-            yield s
+        yield
     except FlatcellError as exc:
         fail(exc.message)
+    except (OperationalError, ProgrammingError) as exc:
+        reason = str(exc.orig).strip() or type(exc.orig).__name__
+        hint = " (run `flatcell db upgrade`)" if "no such table" in reason or \
+            "does not exist" in reason else ""
+        fail(f"database error: {reason}{hint}")
+
+
+@contextmanager
+def session(*, write: bool = False) -> Iterator[Session]:
+    """A database session for one command; a refusal becomes a clear error and exit code 2
+    (`refusals`)."""
+    db = database()
+    try:
+        with refusals(), db.session(write=write) as s:
+            yield s
     finally:
         db.dispose()
 

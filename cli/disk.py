@@ -3,34 +3,14 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.markup import escape
 
-from cli.common import err, fail
+from cli.common import err, fail, refusals
 from flatcell.config import get_settings
-
-
-@contextmanager
-def _refusals() -> Iterator[None]:
-    """Our refusals and the database's errors as one line and exit code 2, not a traceback."""
-    from sqlalchemy.exc import OperationalError, ProgrammingError
-
-    from flatcell.errors import FlatcellError
-
-    try:
-        yield
-    except FlatcellError as exc:
-        fail(exc.message)
-    except (OperationalError, ProgrammingError) as exc:
-        reason = str(exc.orig).strip() or type(exc.orig).__name__
-        hint = " (run `flatcell db upgrade`)" if "no such table" in reason or \
-            "does not exist" in reason else ""
-        fail(f"database error: {reason}{hint}")
 
 
 def _existing_database(url: str) -> None:
@@ -78,7 +58,7 @@ def gc(
     if vacuum and dry_run:
         fail("--vacuum with --dry-run: a dry run changes nothing; drop one of them")
     sizes: tuple[int, int] | None = None
-    with _refusals():
+    with refusals():
         age = (dt.timedelta(days=settings.retention_days) if older_than is None
                else retention.parse_age(older_than))
         _existing_database(settings.database_url)
@@ -119,7 +99,7 @@ def db_backup(
     online backup API). PostgreSQL: use pg_dump (the message gives the command)."""
     from flatcell.backup import backup_sqlite
 
-    with _refusals():
+    with refusals():
         report = backup_sqlite(get_settings().database_url, file, overwrite=force)
     if as_json:
         typer.echo(json.dumps(report.as_dict()))
