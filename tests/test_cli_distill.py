@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from flatcell.policies.learned import LearnedPolicy
 from flatcell.policies.shipped import SHIPPED
@@ -51,6 +52,20 @@ def test_a_student_is_distilled_packed_and_acts_on_a_varied_picture(tmp_path: Pa
     mask = seen.segmentation.mask
     for x, y in (action.left, action.right):
         assert mask[int(y), int(x)]  # on the cloth
+
+    # Trained again on the same data, with the print augmentation: its file records the data's
+    # settings (not this command's defaults) and its parent, the teacher.
+    again = tmp_path / "again.pt"
+    proc = distill(tmp_path, "--out", str(again), "--reuse", "--epochs", "1", "--print-aug",
+                   "1", "--clean-repeats", "2")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = torch.load(again, map_location="cpu", weights_only=True)["summary"]
+    assert summary["parent"] == TEACHER.policy_name
+    settings = summary["distill"]["settings"]
+    assert (settings["seed_start"], settings["count"], settings["pictures"], settings["ops"]) == \
+        (300000, 1, 1, 1)
+    assert settings["print_aug"] == 1 and settings["clean_repeats"] == 2
+    assert summary["distill"]["gather"][0]["seeds"] == 1
 
 
 def test_no_rows_is_a_clear_refusal(tmp_path: Path) -> None:

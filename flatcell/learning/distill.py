@@ -26,7 +26,7 @@ import torch
 
 from flatcell.learning.critic import CriticEnsemble
 from flatcell.learning.crop import Crop
-from flatcell.learning.data import preprocess
+from flatcell.learning.data import canonical, preprocess
 from flatcell.perception import Perception
 
 PAIRS = 10  # pairs per state whose Q the student learns (the decision's candidates)
@@ -123,10 +123,56 @@ class DistillConfig:
     seed: int = 0
     threads: int = 2
     critic: bool = True  # distil the critic too (RL teachers)
+    print_aug: float = 0.0  # the share of each batch's rows given a random print (``overprint``)
+    clean_repeats: int = 1  # each pass shows every clean row this many times (its weight)
     extra: dict = field(default_factory=dict)
 
 
 Progress = Callable[[int, dict[str, float]], None]
+
+
+def clean_rows(data: DistillArrays) -> np.ndarray:
+    """Which rows are a state's clean picture: `sample_arrays` writes each state's rows in the
+    order gathered, the clean one first (sim/distill.py `gather`)."""
+    first = np.unique(data.state, return_index=True)[1]
+    clean = np.zeros(len(data), bool)
+    clean[first] = True
+    return clean
+
+
+def overprint(grey: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A photometric augmentation of one student input (S×S, canonical grey): the cloth as if
+    printed with checks or stripes of a random period, angle and contrast (a printed colour is
+    a factor on the light the cloth reflects, so the print multiplies the shading), mapped by
+    ``canonical`` again. The state is the same, so the teacher's outputs still hold: the
+    student learns that a print is not a wrinkle."""
+    n = grey.shape[0]
+    yy, xx = np.mgrid[0:n, 0:n].astype(np.float32)
+    angle = rng.uniform(0, np.pi)
+    period = rng.uniform(0.08, 0.25) * n
+    u = (xx * np.cos(angle) + yy * np.sin(angle)) / period + rng.uniform(0, 1)
+    v = (-xx * np.sin(angle) + yy * np.cos(angle)) / period + rng.uniform(0, 1)
+    if rng.random() < 0.5:
+        on = (np.floor(u) + np.floor(v)) % 2 == 1
+    else:
+        on = (u % 1.0) < rng.uniform(0.3, 0.6)
+    ratio = float(np.exp(rng.uniform(np.log(1.5), np.log(6.0))))
+    albedo = np.where(on, 1.0, 1.0 / ratio).astype(np.float32)
+    return canonical(grey * albedo, mask)
+
+
+def _overprinted(batch: dict[str, torch.Tensor], share: float,
+                 rng: np.random.Generator) -> dict[str, torch.Tensor]:
+    if share <= 0:
+        return batch
+    rows = np.nonzero(rng.random(len(batch["seg"])) < share)[0]
+    if not len(rows):
+        return batch
+    seg = batch["seg"].clone()
+    for i in rows:
+        seg[i, 0] = torch.from_numpy(overprint(seg[i, 0].numpy(), batch["mask"][i, 0].numpy(),
+                                               rng))
+    return {**batch, "seg": seg}
 
 
 def _losses(pn: torch.nn.Module, an: torch.nn.Module, critic: CriticEnsemble | None,
@@ -181,20 +227,25 @@ def distill(pn: torch.nn.Module, an: torch.nn.Module, critic: CriticEnsemble | N
         return {f"val_{k}": float(np.mean([float(p[k]) for p in parts if k in p]))
                 for k in parts[0]} if parts else {}
 
+    # The clean rows repeated (``clean_repeats``): many varied pictures per state would
+    # otherwise outweigh the clean one, and the student drift from the teacher's clean choices.
+    rows = np.concatenate([np.arange(len(train))]
+                          + [np.nonzero(clean_rows(train))[0]] * (cfg.clean_repeats - 1))
     for epoch in range(cfg.epochs):
         for net in nets:
             net.train()
-        order = rng.permutation(len(train))
+        order = rows[rng.permutation(len(rows))]
         sums: dict[str, float] = {}
         for i in range(0, len(order), cfg.batch):
             idx = torch.from_numpy(order[i:i + cfg.batch])
-            losses = _losses(pn, an, use_critic, {k: x[idx] for k, x in t.items()}, cfg)
+            batch = _overprinted({k: x[idx] for k, x in t.items()}, cfg.print_aug, rng)
+            losses = _losses(pn, an, use_critic, batch, cfg)
             opt.zero_grad()
             losses["total"].backward()
             opt.step()
             for k, x in losses.items():
                 sums[k] = sums.get(k, 0.0) + float(x.detach()) * len(idx)
-        row = {f"train_{k}": s / len(train) for k, s in sums.items()} | evaluate()
+        row = {f"train_{k}": s / len(order) for k, s in sums.items()} | evaluate()
         for k, value in row.items():
             curves.setdefault(k, []).append(round(value, 6))
         if progress is not None:
