@@ -132,6 +132,7 @@ class SimCell(Cell):
         gsd = self._calibration.metres_per_pixel_at_table()
         area_m2 = CLOTH_SIDE_M**2 if self.shape == "square" else piece(self.shape).area_m2
         self._full_area_px = int(round(area_m2 / gsd**2))
+        self._clean_full_area_px = self._full_area_px
         self._model_ready = True
         if self._render:
             mujoco.mj_resetData(self.model, self.data)
@@ -156,6 +157,7 @@ class SimCell(Cell):
             self._full_area_px = self._clean_full_area_px
             return
         changed = appearance.apply(self.model)
+        mujoco.mj_forward(self.model, self.data)  # the lights' new directions, for the capture
         if self._renderer is not None:
             for tid in changed:
                 mujoco.mjr_uploadTexture(self.model, self._renderer._mjr_context, tid)
@@ -427,9 +429,11 @@ class SimCell(Cell):
         return self.appearance.develop(self._renderer.render().copy(), self._frame)
 
     def geometric_coverage(self) -> float:
-        """The cloth's projected area through the camera over the flat area: the generator's
-        coverage window, and a cross-check of the segmentation."""
-        return float(self._projected().sum()) / self.full_area_px
+        """The cloth's projected area through the camera over the flat area of the clean
+        picture: the generator's coverage window, and a cross-check of the segmentation. Not
+        over the flat area measured through an appearance's background model: that is
+        perception's, and a start must not depend on the picture."""
+        return float(self._projected().sum()) / self._clean_full_area_px
 
     def hover(self, action: Action) -> None:
         """Both pads 3 cm over the cloth at their points (for pictures)."""

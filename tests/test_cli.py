@@ -417,3 +417,38 @@ def test_ctrl_c_cancels_a_job_run_here(settings: Settings, tmp_path: Path) -> No
         assert job is not None and job.kind == "evaluate" and job.status.value == "cancelled"
     db.dispose()
     assert worker_rows(settings) == []
+
+
+def _table_shot(seed: int, cloth: str | None = None) -> np.ndarray:
+    """A grey table with sensor noise; ``cloth``: a flat 120 × 140 px cloth on it, "plain"
+    (dark) or "checks" (dark squares and light ones in the table's own colour)."""
+    rng = np.random.default_rng(seed)
+    img = np.full((256, 256, 3), (180, 180, 185), np.float32)
+    if cloth is not None:
+        img[70:190, 60:200] = (40, 25, 60)
+        if cloth == "checks":
+            ys, xs = np.mgrid[70:190, 60:200]
+            light = ((ys - 70) // 40 + (xs - 60) // 40) % 2 == 1  # 40-px squares
+            img[70:190, 60:200][light] = (180, 180, 185)
+    img += rng.normal(0, 3, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def test_perception_captures_the_table_and_measures_the_flat_area_or_says_why_not(
+        settings: Settings, tmp_path: Path) -> None:
+    shots = []
+    for name, seed, cloth in [("empty0", 0, None), ("empty1", 1, None), ("empty2", 2, None),
+                              ("plain", 9, "plain"), ("checks", 9, "checks")]:
+        shots.append(tmp_path / f"{name}.png")
+        cv2.imwrite(str(shots[-1]), cv2.cvtColor(_table_shot(seed, cloth), cv2.COLOR_RGB2BGR))
+    made = run(settings, "perception", "background", *[f"--image={p}" for p in shots[:3]])
+    assert "the empty table from 3 frame(s)" in made.stdout
+    flat = run(settings, "perception", "flat-area", f"--image={shots[3]}")
+    stored = json.loads((settings.data_dir / "perception" / "flat-area.json").read_text())
+    assert stored["area_px"] == pytest.approx(120 * 140, rel=0.02), flat.stdout
+    assert stored["method"] == "background"
+    # a print in the table's colour: its dark squares touch only at their corners
+    refused = run(settings, "perception", "flat-area", f"--image={shots[4]}", ok=False)
+    assert refused.returncode == 2
+    assert "one piece of several" in refused.stderr and "another colour" in refused.stderr
+    assert json.loads((settings.data_dir / "perception" / "flat-area.json").read_text()) == stored

@@ -5,14 +5,22 @@ the image is fabric. A real cell's camera may look at a light wooden floor, a gr
 tape markers, or a dark garment. With a :class:`BackgroundModel` (the empty table, a few frames,
 captured once with ``flatcell calibrate background``), fabric is what differs from the table:
 
-1. Both images in CIE L*a*b*; the difference per pixel, lightness and colour, in units of the
-   table's own per-pixel variation (its noise and texture), with an absolute floor.
+1. Both images smoothed (a Gaussian of ``DENOISE_SIGMA_PX``: the sensor's noise, not the
+   cloth's edge) and in CIE L*a*b*; the difference per pixel, lightness and colour, in units of
+   the table's own per-pixel variation (its noise and texture), with an absolute floor. Without
+   the smoothing a noisy camera's cut (six times its per-pixel noise) rose above a coloured
+   cloth's difference from a grey table: on the studio set's noisiest draws half a checked
+   cloth was left out.
 2. Shadows are not fabric: a pixel darker than the table by a common factor whose local texture
    still matches the table's (normalised cross-correlation over a 7×7 patch) is the table in
    shadow. On a textureless table a shadow cannot be told from a grey cloth by one frame, and
    is counted as fabric (light the cell so the arms' shadows fall outside the view).
 3. Close, open, the largest connected component, its holes filled (a printed pattern whose
-   colour is the table's leaves holes; the cloth has none).
+   colour is the table's leaves holes; the cloth has none). The share of what passed that the
+   component holds is kept (``largest_share``): a checked print whose light squares are the
+   table's colour leaves its dark squares touching only at their corners, in pieces: the
+   confidence check refuses such a mask, and a flat area measured from one
+   (``flatcell.vision.confidence.Trust.pieces``).
 
 The result is the same :class:`Segmentation` as ``segment`` gives, so everything after it
 (coverage, candidates, the networks' input) is unchanged.
@@ -37,11 +45,13 @@ from flatcell.vision.segment import (
 NOISE_FLOOR = 2.0  # ΔE: no pixel of the table is trusted to vary less than this
 MIN_DELTA_E = 10.0  # ΔE: a pixel differing from the table by less is never fabric
 Z_SCORE = 6.0  # in units of the table's per-pixel variation
+DENOISE_PX = 3  # the median filter both the table's frames and each image get first
 
 
 def _lab(image: np.ndarray) -> np.ndarray:
     rgb = image if image.ndim == 3 else cv2.cvtColor(image, cv2.COLOR_GRAY2RGB)
-    return cv2.cvtColor(rgb[..., :3].astype(np.float32) / 255.0, cv2.COLOR_RGB2LAB)
+    smooth = cv2.medianBlur(np.ascontiguousarray(rgb[..., :3]), DENOISE_PX)
+    return cv2.cvtColor(smooth.astype(np.float32) / 255.0, cv2.COLOR_RGB2LAB)
 
 
 @dataclass(frozen=True)
@@ -131,13 +141,17 @@ def segment_on(image: np.ndarray, background: BackgroundModel, *, kernel_px: int
         raise NoFabricError("no fabric found: nothing differs from the empty table")
     mask = fill_holes(region[0])  # its area and centroid change with the holes filled
     area = int(mask.sum())
+    differs = max(1, int(np.count_nonzero(opened)))
     if area < min_fraction * mask.size:
+        pieces = (f"; {differs} px differ in pieces (a print in the table's colour?)"
+                  if differs >= min_fraction * mask.size else "")
         raise NoFabricError(f"no fabric found: the largest region that differs from the table "
-                            f"covers {area} px, under {min_fraction:.1%} of the image")
+                            f"covers {area} px, under {min_fraction:.1%} of the image{pieces}")
     ys, xs = np.nonzero(mask)
     return Segmentation(mask=mask, seg=masked(image, mask), area_px=area,
                         centroid=(float(xs.mean()), float(ys.mean())),
-                        threshold=float(np.median(cut)))
+                        threshold=float(np.median(cut)),
+                        largest_share=region[1] / differs)
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:

@@ -7,6 +7,8 @@ not be acted on, or None:
 
 - ``border``: the mask touches the image's border: the fabric leaves the camera's view, or
   the mask is the table itself.
+- ``pieces``: the mask is one piece of several that differ from the table (the background
+  model's pipeline): a print in the table's colour split the cloth, and the mask is part of it.
 - ``area``: the mask's area is implausible against the flat fabric's (under ``min_coverage`` or
   over ``max_coverage`` of it): not the whole cloth, or more than the cloth.
 - ``texture``: the mask looks like the table around it (their colour histograms match): the
@@ -34,6 +36,7 @@ class Trust:
     border_px: int = 1  # a mask pixel this close to the border touches it
     min_coverage: float = 0.3
     max_coverage: float = 1.2
+    min_piece_share: float = 0.9  # of what differs from the table, the share the mask holds
     max_similarity: float = 0.9  # histogram intersection of the mask and the ring around it
     ring_px: int = 12
     min_overlap: float = 0.35  # IoU with the last observation's mask
@@ -60,6 +63,12 @@ class Trust:
                     f"{self.max_coverage:.0%}): the mask holds more than the cloth — is the "
                     f"flat area measured for this fabric and camera?")
         return None
+
+    def pieces(self, seg: Segmentation) -> str | None:
+        if seg.largest_share >= self.min_piece_share:
+            return None
+        return (f"the fabric mask is one piece of several ({seg.largest_share:.0%} of what "
+                f"differs from the table): a print in the table's colour may split the cloth")
 
     def texture(self, image: np.ndarray, seg: Segmentation) -> str | None:
         if image.ndim != 3:
@@ -94,5 +103,6 @@ class Trust:
     def check(self, image: np.ndarray, seg: Segmentation, full_area_px: float,
               last: Segmentation | None = None) -> str | None:
         """The first reason not to act on this segmentation, or None."""
-        return (self.border(seg) or self.area(seg, full_area_px) or self.texture(image, seg)
+        return (self.border(seg) or self.pieces(seg) or self.area(seg, full_area_px)
+                or self.texture(image, seg)
                 or (self.jumped(seg, last, full_area_px) if last is not None else None))

@@ -19,6 +19,9 @@ class Segmentation:
     area_px: int
     centroid: tuple[float, float]  # (x, y) in pixels
     threshold: float
+    # of every region that passed the threshold and the opening, the share the mask's region
+    # holds (1.0: one piece; the background model's pipeline measures it)
+    largest_share: float = 1.0
 
     def coverage(self, full_area_px: float) -> float:
         """Mask area over the area of the fully flat fabric (the paper's A / A_full), at most 1.

@@ -11,6 +11,7 @@ import pytest
 from flatcell.appearances import APPEARANCE_SETS, HELD_OUT, check_trainable
 from flatcell.episode import Seeing
 from flatcell.jobs.params import CollectParams, EvaluateParams, GenerateParams
+from flatcell.vision.background import MIN_DELTA_E
 from sim.appearance import draw
 from sim.cell import SimCell
 
@@ -49,6 +50,8 @@ def test_every_set_changes_the_picture_not_the_cloth(cell: SimCell, name: str) -
     cloth = cell.cloth().copy()
     varied = cell.reset(5001, appearance=name)
     assert np.allclose(cell.cloth(), cloth)  # the same settled start
+    # the start's coverage window is geometric: no appearance may change which start a seed is
+    assert varied.info["geometric_coverage"] == clean.info["geometric_coverage"]
     assert varied.info["appearance"]["set"] == name
     assert varied.background is not None
     assert np.abs(varied.image.astype(int) - clean.image.astype(int)).mean() > 10
@@ -57,6 +60,24 @@ def test_every_set_changes_the_picture_not_the_cloth(cell: SimCell, name: str) -
     assert iou(seen.segmentation.mask, cell.true_mask()) > 0.88
     # the old pipeline may find the table, the cloth or nothing: the new one finds the cloth
     assert abs(seen.coverage - Seeing()(clean).coverage) < 0.08
+
+
+def test_the_background_model_is_the_empty_table_under_the_sets_own_light() -> None:
+    """On the noisiest studio draw of Table 2's seeds, in a cell without a library (the start
+    settled under the set): the table's model is captured under the set's own light (a capture
+    under the old light left a low side light's shading in it), the flat area measured through
+    it is the cloth's, and the start is the clean picture's."""
+    c = SimCell("I")
+    try:
+        studio = c.reset(5021, appearance="studio")
+        cloth = c.cloth().copy()
+        assert studio.background is not None
+        assert np.percentile(studio.background.difference(c.render(cloth=False)), 99) < MIN_DELTA_E
+        clean = c.reset(5021)
+        assert np.allclose(c.cloth(), cloth)
+        assert studio.full_area_px == pytest.approx(clean.full_area_px, rel=0.05)
+    finally:
+        c.close()
 
 
 def test_training_jobs_refuse_the_held_out_sets_and_evaluations_take_them() -> None:
