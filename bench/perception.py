@@ -7,8 +7,11 @@ pipeline's mask with the true mask (the cloth's projected triangles, with the pi
 calibration error). Good frames: the starts (a refusal there is a wrong one). Bad frames, made
 from each start: the cloth moved half out of view, the empty table, and an arm reaching over
 the cloth (the top camera otherwise never sees the arms). A frame whose perception raises
-NoFabricError counts as refused too: nothing is acted on. FLATCELL_BENCH_SEEDS: seeds per set
-(default 50; ``--quick``, a smoke run: 1).
+NoFabricError counts as refused too: nothing is acted on. The cost of a set: the median time
+to render one top-camera frame with it (three frames per start: MuJoCo's render, then the set's
+exposure, noise, blur and vignetting) and to perceive it (the old pipeline; with the background
+model where the set has one). FLATCELL_BENCH_SEEDS: seeds per set (default 50; ``--quick``, a
+smoke run: 1).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from flatcell.appearances import APPEARANCE_SETS
+from flatcell.control.arms import Unreachable
 from flatcell.episode import Seeing
 from flatcell.perception import Perception, PerceptionSettings, perceive
 from flatcell.vision.segment import NoFabricError, mask_iou
@@ -32,6 +36,19 @@ def _refused(see: Seeing, obs: Any, last: Perception | None = None) -> bool:
         return see(obs, last).refusal is not None
     except NoFabricError:
         return True
+
+
+def _arm_over(cell: Any, centre: np.ndarray) -> None:
+    """A pad 12 cm over the cloth's centre: the left arm's, or the right's where the left
+    cannot reach (a start lying towards the right arm)."""
+    for side, dx in (("left", 0.02), ("right", -0.02)):
+        try:
+            cell.arms.place_pad(side, centre + np.array([dx, 0.0, 0.12]))
+        except Unreachable:
+            continue
+        cell.forward()
+        return
+    raise Unreachable(f"neither arm reaches 12 cm over the cloth's centre {centre.round(3)}")
 
 
 def run(*, quick: bool = False, seeds: int = 50) -> dict[str, Any]:
@@ -48,26 +65,33 @@ def run(*, quick: bool = False, seeds: int = 50) -> dict[str, Any]:
     t0 = time.perf_counter()
     for name in APPEARANCE_SETS:
         iou_old, iou_new, good_refused = [], [], 0
+        render_ms: list[float] = []
+        perceive_ms: list[float] = []
         bad = {"half_out_of_view": 0, "empty_table": 0, "arm_over_cloth": 0}
         for seed in range(TABLE2_FIRST_SEED, TABLE2_FIRST_SEED + n):
             obs = cell.reset(seed, appearance=name)
             truth = cell.true_mask()
+            for _ in range(3):
+                t = time.perf_counter()
+                cell.render()
+                render_ms.append(1000 * (time.perf_counter() - t))
+            t = time.perf_counter()
             try:
                 iou_old.append(mask_iou(perceive(obs.image, full_area_px=obs.full_area_px)
                                     .segmentation.mask, truth))
             except NoFabricError:
                 iou_old.append(0.0)
             if obs.background is not None:
+                t = time.perf_counter()  # the background model's pipeline is the one used
                 try:
                     iou_new.append(mask_iou(see(obs, None).segmentation.mask, truth))
                 except NoFabricError:
                     iou_new.append(0.0)
+            perceive_ms.append(1000 * (time.perf_counter() - t))
             good_refused += _refused(see, obs)
             state = cell.snapshot()
             bad["empty_table"] += _refused(see, replace(obs, image=cell.render(cloth=False)))
-            centre = cell.cloth().mean(axis=0)
-            cell.arms.place_pad("left", centre + np.array([0.02, 0.0, 0.12]))
-            cell.forward()
+            _arm_over(cell, cell.cloth().mean(axis=0))
             bad["arm_over_cloth"] += _refused(see, replace(obs, image=cell.render(arms=True)))
             cell.restore(state)
             shifted = cell.cloth() + np.array([0.33, 0.0, 0.0])
@@ -78,7 +102,9 @@ def run(*, quick: bool = False, seeds: int = 50) -> dict[str, Any]:
             "iou_white_on_black_min": round(float(np.min(iou_old)), 3),
             "good_frames": n, "good_refused": good_refused,
             "bad_frames": 3 * n, "bad_refused": sum(bad.values()),
-            **{f"bad_{k}_refused": v for k, v in bad.items()}}
+            **{f"bad_{k}_refused": v for k, v in bad.items()},
+            "render_ms_median": round(float(np.median(render_ms)), 2),
+            "perceive_ms_median": round(float(np.median(perceive_ms)), 2)}
         if iou_new:
             row |= {"iou_background_mean": round(float(np.mean(iou_new)), 3),
                     "iou_background_min": round(float(np.min(iou_new)), 3)}
