@@ -6,9 +6,9 @@ Per set, for each seed of the stored Table 2 list: the start as that set draws i
 pipeline's mask with the true mask (the cloth's projected triangles, with the picture's
 calibration error). Good frames: the starts (a refusal there is a wrong one). Bad frames, made
 from each start: the cloth moved half out of view, the empty table, and an arm reaching over
-the cloth (the top camera otherwise never sees the arms). A frame whose perception raises
-NoFabricError counts as refused too: nothing is acted on. The cost of a set: the median time
-to render one top-camera frame with it (three frames per start: MuJoCo's render, then the set's
+the cloth (the top camera otherwise never sees the arms). A frame with no fabric found is
+refused too (the episode's Seeing says so): nothing is acted on. The cost of a set: the median
+time to render one top-camera frame with it (three frames per start: MuJoCo's render, then the set's
 exposure, noise, blur and vignetting) and to perceive it (the old pipeline; with the background
 model where the set has one). FLATCELL_BENCH_SEEDS: seeds per set (default 50; ``--quick``, a
 smoke run: 1).
@@ -32,10 +32,7 @@ TABLE2_FIRST_SEED = 5000  # the stored table2 list is 5000–5049 (flatcell/seed
 
 
 def _refused(see: Seeing, obs: Any, last: Perception | None = None) -> bool:
-    try:
-        return see(obs, last).refusal is not None
-    except NoFabricError:
-        return True
+    return see(obs, last).refusal is not None  # no fabric found is a refusal too
 
 
 def _arm_over(cell: Any, centre: np.ndarray) -> None:
@@ -83,10 +80,7 @@ def run(*, quick: bool = False, seeds: int = 50) -> dict[str, Any]:
                 iou_old.append(0.0)
             if obs.background is not None:
                 t = time.perf_counter()  # the background model's pipeline is the one used
-                try:
-                    iou_new.append(mask_iou(see(obs, None).segmentation.mask, truth))
-                except NoFabricError:
-                    iou_new.append(0.0)
+                iou_new.append(mask_iou(see(obs, None).segmentation.mask, truth))  # none: 0
             perceive_ms.append(1000 * (time.perf_counter() - t))
             good_refused += _refused(see, obs)
             state = cell.snapshot()

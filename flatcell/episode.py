@@ -36,8 +36,9 @@ from flatcell.cell import (
     reward,
 )
 from flatcell.errors import InvalidInput
-from flatcell.perception import Perception, PerceptionSettings, perceive
+from flatcell.perception import Perception, PerceptionSettings, nothing_seen, perceive
 from flatcell.policies import NoSafeAction, Policy
+from flatcell.vision.segment import NoFabricError
 
 
 @dataclass(frozen=True)
@@ -69,9 +70,13 @@ class Seeing:
     background: bool = True
 
     def __call__(self, obs: Observation, last: Perception | None = None) -> Perception:
-        return perceive(obs.image, full_area_px=obs.full_area_px, settings=self.settings,
-                        background=obs.background if self.background else None,
-                        last=None if last is None else last.segmentation)
+        background = obs.background if self.background else None
+        try:
+            return perceive(obs.image, full_area_px=obs.full_area_px, settings=self.settings,
+                            background=background,
+                            last=None if last is None else last.segmentation)
+        except NoFabricError as exc:  # nothing to act on: the trial is refused, not the job
+            return nothing_seen(obs.image, str(exc), background=background is not None)
 
 
 See = Callable[[Observation, Perception | None], Perception]

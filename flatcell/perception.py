@@ -87,6 +87,20 @@ def perceive(image: np.ndarray, *, full_area_px: float,
                       method="white-on-black" if background is None else "background")
 
 
+def nothing_seen(image: np.ndarray, why: str, *, background: bool) -> Perception:
+    """A picture with no fabric in it (the table empty, the cloth out of view): an empty mask,
+    no candidates, coverage 0, refused with ``why`` (the NoFabricError's words): a trial ends
+    refused on it, never acted on, where the error used to end the whole job."""
+    h, w = image.shape[:2]
+    empty = np.zeros((h, w), np.uint8)
+    seg = Segmentation(mask=empty, seg=masked(image, empty), area_px=0,
+                       centroid=(w / 2.0, h / 2.0), threshold=float("nan"), largest_share=0.0)
+    return Perception(image=image, segmentation=seg,
+                      candidates=grid_candidates(empty, w / 2.0, spacing_px=1, band_px=0),
+                      coverage=0.0, refusal=why,
+                      method="background" if background else "white-on-black")
+
+
 def perceive_outlined(image: np.ndarray, polygons: list[list[list[int]]], *, full_area_px: float,
                       settings: PerceptionSettings = PerceptionSettings()) -> Perception:
     """A stored picture perceived again from the mask it was perceived with, filled from its

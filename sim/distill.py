@@ -16,7 +16,7 @@ from flatcell.episode import Seeing
 from flatcell.learning.distill import DistillArrays, TeacherView, sample_arrays, teacher_view
 from flatcell.perception import Perception
 from flatcell.policies.learned import LearnedPolicy
-from flatcell.vision.segment import NoFabricError, mask_iou
+from flatcell.vision.segment import mask_iou
 from sim.appearance import draw
 from sim.cell import SimCell
 
@@ -51,11 +51,7 @@ def gather(teacher_path: Path, seeds: list[int], *, pictures: int, ops: int, out
             for k in range(pictures):
                 varied.reset(seed, appearance=draw(appearance, (seed * 16 + op) * 16 + k))
                 varied.restore(snap)
-                try:
-                    other = see(varied.observe())
-                except NoFabricError:
-                    skipped += 1
-                    continue
+                other = see(varied.observe())  # no fabric found: refused, as a bad mask is
                 if other.refusal is not None or mask_iou(other.segmentation.mask,
                                                      seen.segmentation.mask) < MIN_IOU:
                     skipped += 1
