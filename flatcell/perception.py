@@ -95,8 +95,9 @@ def nothing_seen(image: np.ndarray, why: str, *, background: bool) -> Perception
     empty = np.zeros((h, w), np.uint8)
     seg = Segmentation(mask=empty, seg=masked(image, empty), area_px=0,
                        centroid=(w / 2.0, h / 2.0), threshold=float("nan"), largest_share=0.0)
+    none = np.zeros((0, 2), np.int32)
     return Perception(image=image, segmentation=seg,
-                      candidates=grid_candidates(empty, w / 2.0, spacing_px=1, band_px=0),
+                      candidates=CandidateSet(left=none, right=none, center_x=w / 2.0),
                       coverage=0.0, refusal=why,
                       method="background" if background else "white-on-black")
 

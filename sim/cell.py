@@ -132,14 +132,13 @@ class SimCell(Cell):
         gsd = self._calibration.metres_per_pixel_at_table()
         area_m2 = CLOTH_SIDE_M**2 if self.shape == "square" else piece(self.shape).area_m2
         self._full_area_px = int(round(area_m2 / gsd**2))
-        self._clean_full_area_px = self._full_area_px
         self._model_ready = True
         if self._render:
             mujoco.mj_resetData(self.model, self.data)
             self.home()
             self.settle(0.1, 0.1)
             self._full_area_px = segment(self.render()).area_px
-            self._clean_full_area_px = self._full_area_px
+        self._clean_full_area_px = self._full_area_px
 
     # ---- appearance --------------------------------------------------------------------
     def set_appearance(self, appearance: Appearance) -> None:

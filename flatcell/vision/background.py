@@ -5,8 +5,8 @@ the image is fabric. A real cell's camera may look at a light wooden floor, a gr
 tape markers, or a dark garment. With a :class:`BackgroundModel` (the empty table, a few frames,
 captured once with ``flatcell calibrate background``), fabric is what differs from the table:
 
-1. Both images smoothed (a Gaussian of ``DENOISE_SIGMA_PX``: the sensor's noise, not the
-   cloth's edge) and in CIE L*a*b*; the difference per pixel, lightness and colour, in units of
+1. Both images median-filtered (``DENOISE_PX``: the sensor's noise goes, the cloth's edge
+   stays where it is) and in CIE L*a*b*; the difference per pixel, lightness and colour, in units of
    the table's own per-pixel variation (its noise and texture), with an absolute floor. Without
    the smoothing a noisy camera's cut (six times its per-pixel noise) rose above a coloured
    cloth's difference from a grey table: on the studio set's noisiest draws half a checked
@@ -141,7 +141,7 @@ def segment_on(image: np.ndarray, background: BackgroundModel, *, kernel_px: int
         raise NoFabricError("no fabric found: nothing differs from the empty table")
     mask = fill_holes(region[0])  # its area and centroid change with the holes filled
     area = int(mask.sum())
-    differs = max(1, int(np.count_nonzero(opened)))
+    differs = int(np.count_nonzero(opened))  # at least the region's pixels
     if area < min_fraction * mask.size:
         pieces = (f"; {differs} px differ in pieces (a print in the table's colour?)"
                   if differs >= min_fraction * mask.size else "")
