@@ -15,12 +15,19 @@ captured once with ``flatcell calibrate background``), fabric is what differs fr
    still matches the table's (normalised cross-correlation over a 7×7 patch) is the table in
    shadow. On a textureless table a shadow cannot be told from a grey cloth by one frame, and
    is counted as fabric (light the cell so the arms' shadows fall outside the view).
+   The cut is a hysteresis: a pixel over ``WEAK_CUT`` of it counts where it touches one over
+   the whole cut, so a print's light squares a little off the table's colour stay with the
+   cloth (on the studio set's noisiest draws they were left out at the cloth's edge).
 3. Close, open, the largest connected component, its holes filled (a printed pattern whose
-   colour is the table's leaves holes; the cloth has none). The share of what passed that the
-   component holds is kept (``largest_share``): a checked print whose light squares are the
-   table's colour leaves its dark squares touching only at their corners, in pieces: the
-   confidence check refuses such a mask, and a flat area measured from one
-   (``flatcell.vision.confidence.Trust.pieces``).
+   colour is the table's leaves holes; the cloth has none).
+4. A print whose light colour *is* the table's: its dark squares touch only at their corners
+   and come apart. While no region holds ``JOIN_SHARE`` of what differs from the table, the
+   pieces are closed with ever larger discs (``_joined``); and where the filled holes are over
+   ``HOLE_SHARE`` of the mask, the notches such squares leave on the cloth's edge are closed
+   with a disc twice a typical hole's side (``_print_filled``). Pieces further apart than the
+   largest disc stay apart. The share of what differs that the mask holds is kept
+   (``largest_share``): the confidence check refuses a mask under 90% of it, and a flat area
+   measured from one (``flatcell.vision.confidence.Trust.pieces``).
 
 The result is the same :class:`Segmentation` as ``segment`` gives, so everything after it
 (coverage, candidates, the networks' input) is unchanged.
@@ -46,6 +53,12 @@ NOISE_FLOOR = 2.0  # ΔE: no pixel of the table is trusted to vary less than thi
 MIN_DELTA_E = 10.0  # ΔE: a pixel differing from the table by less is never fabric
 Z_SCORE = 6.0  # in units of the table's per-pixel variation
 DENOISE_PX = 3  # the median filter both the table's frames and each image get first
+WEAK_CUT = 0.7  # hysteresis: what touches fabric needs only this share of the cut
+JOIN_SHARE = 0.9  # pieces: joined until one region holds this share of what differs
+JOIN_MAX_FRACTION = 0.1  # the largest disc that joins them, of the image's side
+HOLE_SHARE = 0.05  # holes this much of the filled mask: a print in the table's colour
+PRINT_FACTOR = 2.0  # the disc that closes such a print's notches, over a typical hole's side
+PRINT_MAX_FRACTION = 0.16  # and at most this much of the image's side
 
 
 def _lab(image: np.ndarray) -> np.ndarray:
@@ -118,7 +131,7 @@ class BackgroundModel:
 
 
 def segment_on(image: np.ndarray, background: BackgroundModel, *, kernel_px: int = 5,
-               min_fraction: float = 0.01) -> Segmentation:
+               min_fraction: float = 0.01, weak_cut: float = WEAK_CUT) -> Segmentation:
     """The fabric: what differs from the empty table (module docstring)."""
     if image.dtype != np.uint8:
         raise ValueError(f"expected a uint8 image, got {image.dtype}")
@@ -128,7 +141,7 @@ def segment_on(image: np.ndarray, background: BackgroundModel, *, kernel_px: int
                          f"again for this camera")
     diff = background.difference(image)
     cut = np.maximum(MIN_DELTA_E, Z_SCORE * background.spread)
-    fabric = diff > cut
+    fabric = _hysteresis(diff, cut, weak_cut)
     fabric &= ~background.shadow(image, fabric)
     binary = fabric.astype(np.uint8) * 255
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (kernel_px, kernel_px))
@@ -139,9 +152,11 @@ def segment_on(image: np.ndarray, background: BackgroundModel, *, kernel_px: int
     region = largest_component(opened)
     if region is None:
         raise NoFabricError("no fabric found: nothing differs from the empty table")
-    mask = fill_holes(region[0])  # its area and centroid change with the holes filled
-    area = int(mask.sum())
     differs = int(np.count_nonzero(opened))  # at least the region's pixels
+    if region[1] < JOIN_SHARE * differs:
+        region = _joined(opened, differs, region)
+    mask = _print_filled(region[0])  # its area and centroid change with the holes filled
+    area = int(mask.sum())
     if area < min_fraction * mask.size:
         pieces = (f"; {differs} px differ in pieces (a print in the table's colour?)"
                   if differs >= min_fraction * mask.size else "")
@@ -152,6 +167,68 @@ def segment_on(image: np.ndarray, background: BackgroundModel, *, kernel_px: int
                         centroid=(float(xs.mean()), float(ys.mean())),
                         threshold=float(np.median(cut)),
                         largest_share=region[1] / differs)
+
+
+def _hysteresis(diff: np.ndarray, cut: np.ndarray, weak_cut: float) -> np.ndarray:
+    """Fabric: what differs from the table by more than ``cut``, and what differs by more than
+    ``weak_cut`` of it where it touches that (a print's light squares a little off the table's
+    colour; lone noise at the weak cut touches nothing). ``weak_cut`` 1: the cut alone."""
+    strong = diff > cut
+    if weak_cut >= 1.0:
+        return strong
+    weak = (diff > weak_cut * cut).astype(np.uint8)
+    count, labels = cv2.connectedComponents(weak, connectivity=8)
+    keep = np.zeros(count, bool)
+    keep[np.unique(labels[strong])] = True
+    keep[0] = False
+    return keep[labels]
+
+
+def _joined(opened: np.ndarray, differs: int,
+            region: tuple[np.ndarray, int, tuple[float, float]]
+            ) -> tuple[np.ndarray, int, tuple[float, float]]:
+    """The pieces of a print whose light colour is the table's, joined: closed with ever larger
+    discs (up to ``JOIN_MAX_FRACTION`` of the image's side) until one region holds
+    ``JOIN_SHARE`` of what differs from the table *and encloses the table's colour* (its holes
+    are over ``HOLE_SHARE`` of it: the light squares between the dark ones). Pieces that
+    enclose nothing (two garments side by side, a shadow beside the cloth) are not one cloth,
+    however close: the region given is kept, and the confidence check refuses it."""
+    largest = max(3, round(JOIN_MAX_FRACTION * min(opened.shape)))
+    for side in range(9, largest + 1, 4):
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (side, side))
+        joined = largest_component(cv2.morphologyEx(opened, cv2.MORPH_CLOSE, disc))
+        if joined is None:
+            break
+        # what differs from the table, the joined region holds (not the pixels the disc added)
+        held = int(np.count_nonzero(opened & joined[0]))
+        if held >= JOIN_SHARE * differs:
+            return (joined[0], held, joined[2]) if _encloses_print(joined[0])[0] else region
+    return region
+
+
+def _encloses_print(region: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
+    """Whether the region's holes hold over ``HOLE_SHARE`` of it filled (a print whose colour
+    is the table's: the cloth itself has no holes), the region filled, and its holes."""
+    filled = fill_holes(region)
+    holes = (filled > region).astype(np.uint8)
+    return bool(holes.sum() >= HOLE_SHARE * filled.sum()), filled, holes
+
+
+def _print_filled(region: np.ndarray) -> np.ndarray:
+    """The region with its holes filled and, where they say a print's colour is the table's
+    (``_encloses_print``), the notches such squares leave on the cloth's edge closed too: with
+    a disc ``PRINT_FACTOR`` times a typical hole's side (a disc leaves an arc unfilled at the
+    notch's mouth: half the notch's width deep for a disc as wide as it, an eighth for one
+    twice as wide)."""
+    printed, filled, holes = _encloses_print(region)
+    if not printed:
+        return filled
+    _, _, stats, _ = cv2.connectedComponentsWithStats(holes, connectivity=4)
+    side = float(np.sqrt(np.median(stats[1:, cv2.CC_STAT_AREA])))
+    largest = max(3, round(PRINT_MAX_FRACTION * min(region.shape)))
+    width = int(min(largest, max(9, round(PRINT_FACTOR * side)))) | 1
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (width, width))
+    return fill_holes(cv2.morphologyEx(filled, cv2.MORPH_CLOSE, disc))
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:

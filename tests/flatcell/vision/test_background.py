@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from flatcell.vision.background import BackgroundModel, segment_on
+from flatcell.vision.confidence import Trust
 from flatcell.vision.segment import NoFabricError, segment
 
 
@@ -64,6 +65,49 @@ def test_a_pattern_in_the_tables_colour_leaves_no_hole() -> None:
     seg = segment_on(with_cloth((30, 30, 40), pattern=True), model())
     assert iou(seg.mask) > 0.97
     assert seg.area_px == pytest.approx(16_800, rel=0.02)
+
+
+def grey_table() -> tuple[np.ndarray, BackgroundModel]:
+    """A plain grey table (the studio set's kind) and its model."""
+    rng = np.random.default_rng(0)
+    grey = np.full((256, 256, 3), 180, np.uint8)
+    return grey, BackgroundModel.fit([np.clip(grey + rng.normal(0, 2, grey.shape), 0, 255)
+                                      .astype(np.uint8) for _ in range(3)])
+
+
+def test_checks_whose_light_squares_are_the_tables_colour_are_one_cloth() -> None:
+    """The dark squares of such a print touch only at their corners and come apart (before,
+    the mask was one square and the picture was refused): joined, with the light squares
+    between them and on the cloth's edge, it is the cloth."""
+    img, table = grey_table()
+    ys, xs = np.mgrid[60:200, 60:200]
+    img[60:200, 60:200][((ys - 60) // 35 + (xs - 60) // 35) % 2 == 0] = 40
+    seg = segment_on(img, table)
+    truth = np.zeros((256, 256), np.uint8)
+    truth[60:200, 60:200] = 1
+    # the two light corner squares stay mostly out: a notch open on two sides is the table's
+    assert float((seg.mask & truth).sum()) / float((seg.mask | truth).sum()) > 0.8
+    assert seg.mask[100:165, 100:165].all()  # the inner light squares
+    assert seg.mask[60:95, 95:130].mean() > 0.7  # a light square on the edge, mostly
+    assert seg.largest_share == 1.0 and Trust().check(img, seg, 140 * 140) is None
+
+
+def test_a_print_a_little_off_the_tables_colour_stays_with_the_cloth() -> None:
+    """A light stripe along the cloth's edge whose colour is under the cut (11 ΔE from the
+    table, the cut 12) but touches the dark cloth: the hysteresis keeps it; the cut alone
+    leaves it out."""
+    img, table = grey_table()
+    img[60:200, 60:200] = 40
+    img[60:200, 60:95] = (196, 172, 166)
+    truth = np.zeros((256, 256), np.uint8)
+    truth[60:200, 60:200] = 1
+    cut_alone = segment_on(img, table, weak_cut=1.0).mask
+    assert float((cut_alone & truth).sum()) / float(truth.sum()) < 0.8
+    assert iou_of(segment_on(img, table).mask, truth) > 0.99
+
+
+def iou_of(mask: np.ndarray, truth: np.ndarray) -> float:
+    return float((mask & truth).sum()) / float((mask | truth).sum())
 
 
 def test_a_shadow_on_the_textured_table_is_not_fabric() -> None:

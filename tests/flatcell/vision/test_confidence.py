@@ -54,20 +54,19 @@ def test_a_jump_no_pull_can_make_is_refused_and_a_pull_is_not() -> None:
     assert jumped.refusal is not None and "jumped" in jumped.refusal
 
 
-def test_a_cloth_split_by_a_print_in_the_tables_colour_is_refused() -> None:
-    """Against the empty table, a checked cloth whose light squares are the table's colour
-    comes apart into its dark squares: the mask is one of them, and is not acted on."""
+def test_fabric_in_pieces_too_far_apart_to_join_is_refused() -> None:
+    """Against the empty table, two pieces of fabric far apart (two garments, or a print the
+    segmentation could not join): the mask is one of them, and is not acted on."""
     from flatcell.vision.background import BackgroundModel, segment_on
 
     rng = np.random.default_rng(0)
     grey = np.full((256, 256, 3), 180, np.uint8)
     table = BackgroundModel.fit([np.clip(grey + rng.normal(0, 2, grey.shape), 0, 255)
                                  .astype(np.uint8) for _ in range(3)])
-    checks, plain = grey.copy(), grey.copy()
-    plain[60:200, 60:200] = 40
-    ys, xs = np.mgrid[60:200, 60:200]
-    checks[60:200, 60:200][((ys - 60) // 35 + (xs - 60) // 35) % 2 == 0] = 40
-    whole, split = segment_on(plain, table), segment_on(checks, table)
+    one, two = grey.copy(), grey.copy()
+    one[40:110, 30:100] = 40
+    two[40:110, 30:100] = two[150:220, 150:220] = 40
+    whole, split = segment_on(one, table), segment_on(two, table)
     assert whole.largest_share == 1.0 and Trust().pieces(whole) is None
-    assert split.largest_share < 0.2
-    assert "one piece of several" in (Trust().check(checks, split, 140 * 140 / 2) or "")
+    assert split.largest_share == 0.5
+    assert "one piece of several" in (Trust().check(two, split, 70 * 70) or "")
