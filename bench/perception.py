@@ -10,8 +10,11 @@ the cloth (the top camera otherwise never sees the arms). A frame with no fabric
 refused too (the episode's Seeing says so): nothing is acted on. The cost of a set: the median
 time to render one top-camera frame with it (three frames per start: MuJoCo's render, then the set's
 exposure, noise, blur and vignetting) and to perceive it (the old pipeline; with the background
-model where the set has one). FLATCELL_BENCH_SEEDS: seeds per set (default 50; ``--quick``, a
-smoke run: 1).
+model where the set has one). The coverage gauge: the coverage the cell judges a start by
+(perceived, over the flat area measured the same way) over its true coverage (the true
+mask's area over the flat cloth's); a set whose gauge reads lower than the clean one's needs
+more true coverage to count as flattened. FLATCELL_BENCH_SEEDS: seeds per set (default 50;
+``--quick``, a smoke run: 1).
 """
 
 from __future__ import annotations
@@ -57,11 +60,12 @@ def run(*, quick: bool = False, seeds: int = 50) -> dict[str, Any]:
 
     n = 1 if quick else int(os.environ.get("FLATCELL_BENCH_SEEDS", str(seeds)))
     cell = SimCell(library=Store(get_settings().data_dir).sim_library)  # starts kept
+    flat_true_px = float(cell.true_mask().sum())  # the flat cloth as made, truly
     see = Seeing()
     out: dict[str, Any] = {"seeds": n}
     t0 = time.perf_counter()
     for name in APPEARANCE_SETS:
-        iou_old, iou_new, good_refused = [], [], 0
+        iou_old, iou_new, good_refused, gauge = [], [], 0, []
         render_ms: list[float] = []
         perceive_ms: list[float] = []
         bad = {"half_out_of_view": 0, "empty_table": 0, "arm_over_cloth": 0}
@@ -82,7 +86,10 @@ def run(*, quick: bool = False, seeds: int = 50) -> dict[str, Any]:
                 t = time.perf_counter()  # the background model's pipeline is the one used
                 iou_new.append(mask_iou(see(obs, None).segmentation.mask, truth))  # none: 0
             perceive_ms.append(1000 * (time.perf_counter() - t))
-            good_refused += _refused(see, obs)
+            seen = see(obs, None)
+            good_refused += seen.refusal is not None  # no fabric found is a refusal too
+            if seen.refusal is None:  # the coverage the cell judges by, over the true one
+                gauge.append(seen.coverage / (float(truth.sum()) / flat_true_px))
             state = cell.snapshot()
             bad["empty_table"] += _refused(see, replace(obs, image=cell.render(cloth=False)))
             _arm_over(cell, cell.cloth().mean(axis=0))
@@ -97,6 +104,7 @@ def run(*, quick: bool = False, seeds: int = 50) -> dict[str, Any]:
             "good_frames": n, "good_refused": good_refused,
             "bad_frames": 3 * n, "bad_refused": sum(bad.values()),
             **{f"bad_{k}_refused": v for k, v in bad.items()},
+            "coverage_over_true_mean": round(float(np.mean(gauge)), 4) if gauge else None,
             "render_ms_median": round(float(np.median(render_ms)), 2),
             "perceive_ms_median": round(float(np.median(perceive_ms)), 2)}
         if iou_new:
