@@ -135,12 +135,17 @@ def measure_flat_area(image: np.ndarray, settings: PerceptionSettings = Percepti
                       background: BackgroundModel | None = None) -> int:
     """The flat fabric's area in pixels, from a picture of it laid flat (segmented as every
     observation is). Refused when the picture cannot be a whole flat cloth: the mask touches
-    the image's border, or it is one piece of several (a print in the table's colour)."""
+    the image's border, it is one piece of several, or it was completed across a print in the
+    table's colour (whose squares on the cloth's edge cannot be told from the table: the area
+    would be short of them)."""
     seg = segment_image(image, settings, background=background)
     touches = settings.trust.border(seg)
     if touches is not None:
         raise ValueError(f"cannot measure the flat area: {touches}")
     pieces = settings.trust.pieces(seg)
+    if pieces is None and seg.completed:
+        pieces = ("the cloth's print is the table's own colour, so its squares on the edge "
+                  "cannot be told from the table")
     if pieces is not None:
         raise ValueError(f"cannot measure the flat area: {pieces}; lay it on a table of "
                          f"another colour")

@@ -14,15 +14,14 @@ import pytest
 
 from flatcell.config import Settings
 from flatcell.synth import synth_fabric
-from tests.helpers import share_sim_library
+from tests.helpers import child_env, share_sim_library
 
 pytestmark = pytest.mark.heavy
 
 
 def run(settings: Settings, *args: str, ok: bool = True) -> subprocess.CompletedProcess[str]:
     share_sim_library(settings.data_dir)
-    env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir)}
-    env.pop("FLATCELL_DATABASE_URL", None)
+    env = child_env(settings.data_dir)
     proc = subprocess.run([sys.executable, "-m", "cli", *args], env=env,
                           capture_output=True, text=True, timeout=600)
     if ok:
@@ -382,9 +381,7 @@ def test_ctrl_c_cancels_a_job_run_here(settings: Settings, tmp_path: Path) -> No
     from tests.worker.helpers import wait_for
 
     add_seed_list(settings, "many", [5000 + i for i in range(500)])  # far more than it will run
-    env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir),
-           "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    env.pop("FLATCELL_DATABASE_URL", None)
+    env = child_env(settings.data_dir, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     log = tmp_path / "evaluate.log"
     with open(log, "wb") as out:
         proc = subprocess.Popen([sys.executable, "-m", "cli", "evaluate", "--policies", "random",
@@ -447,8 +444,10 @@ def test_perception_captures_the_table_and_measures_the_flat_area_or_says_why_no
     stored = json.loads((settings.data_dir / "perception" / "flat-area.json").read_text())
     assert stored["area_px"] == pytest.approx(120 * 140, rel=0.02), flat.stdout
     assert stored["method"] == "background"
-    # a print in the table's colour: its dark squares touch only at their corners
+    # a print in the table's colour: its dark squares touch only at their corners; joined into
+    # one cloth, but the light squares on its edge are the table's: the area would be short
     refused = run(settings, "perception", "flat-area", f"--image={shots[4]}", ok=False)
     assert refused.returncode == 2
-    assert "one piece of several" in refused.stderr and "another colour" in refused.stderr
+    assert "print is the table's own colour" in refused.stderr
+    assert "another colour" in refused.stderr
     assert json.loads((settings.data_dir / "perception" / "flat-area.json").read_text()) == stored

@@ -153,9 +153,11 @@ def segment_on(image: np.ndarray, background: BackgroundModel, *, kernel_px: int
     if region is None:
         raise NoFabricError("no fabric found: nothing differs from the empty table")
     differs = int(np.count_nonzero(opened))  # at least the region's pixels
+    largest = region
     if region[1] < JOIN_SHARE * differs:
         region = _joined(opened, differs, region)
-    mask = _print_filled(region[0])  # its area and centroid change with the holes filled
+    joined = region is not largest  # the pieces were joined (else the largest is kept)
+    mask, closed = _print_filled(region[0])  # its area and centroid change with the holes filled
     area = int(mask.sum())
     if area < min_fraction * mask.size:
         pieces = (f"; {differs} px differ in pieces (a print in the table's colour?)"
@@ -166,7 +168,7 @@ def segment_on(image: np.ndarray, background: BackgroundModel, *, kernel_px: int
     return Segmentation(mask=mask, seg=masked(image, mask), area_px=area,
                         centroid=(float(xs.mean()), float(ys.mean())),
                         threshold=float(np.median(cut)),
-                        largest_share=region[1] / differs)
+                        largest_share=region[1] / differs, completed=joined or closed)
 
 
 def _hysteresis(diff: np.ndarray, cut: np.ndarray, weak_cut: float) -> np.ndarray:
@@ -214,21 +216,21 @@ def _encloses_print(region: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
     return bool(holes.sum() >= HOLE_SHARE * filled.sum()), filled, holes
 
 
-def _print_filled(region: np.ndarray) -> np.ndarray:
+def _print_filled(region: np.ndarray) -> tuple[np.ndarray, bool]:
     """The region with its holes filled and, where they say a print's colour is the table's
     (``_encloses_print``), the notches such squares leave on the cloth's edge closed too: with
     a disc ``PRINT_FACTOR`` times a typical hole's side (a disc leaves an arc unfilled at the
     notch's mouth: half the notch's width deep for a disc as wide as it, an eighth for one
-    twice as wide)."""
+    twice as wide). The second value: whether the notches were closed."""
     printed, filled, holes = _encloses_print(region)
     if not printed:
-        return filled
+        return filled, False
     _, _, stats, _ = cv2.connectedComponentsWithStats(holes, connectivity=4)
     side = float(np.sqrt(np.median(stats[1:, cv2.CC_STAT_AREA])))
     largest = max(3, round(PRINT_MAX_FRACTION * min(region.shape)))
     width = int(min(largest, max(9, round(PRINT_FACTOR * side)))) | 1
     disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (width, width))
-    return fill_holes(cv2.morphologyEx(filled, cv2.MORPH_CLOSE, disc))
+    return fill_holes(cv2.morphologyEx(filled, cv2.MORPH_CLOSE, disc)), True
 
 
 def fill_holes(mask: np.ndarray) -> np.ndarray:

@@ -22,6 +22,9 @@ class Segmentation:
     # of every region that passed the threshold and the opening, the share the mask's region
     # holds (1.0: one piece; the background model's pipeline measures it)
     largest_share: float = 1.0
+    # the background model's pipeline completed the mask across a print in the table's own
+    # colour (its pieces joined, the notches on its edge closed): its outline there is a guess
+    completed: bool = False
 
     def coverage(self, full_area_px: float) -> float:
         """Mask area over the area of the fully flat fabric (the paper's A / A_full), at most 1.

@@ -90,6 +90,8 @@ def test_checks_whose_light_squares_are_the_tables_colour_are_one_cloth() -> Non
     assert seg.mask[100:165, 100:165].all()  # the inner light squares
     assert seg.mask[60:95, 95:130].mean() > 0.7  # a light square on the edge, mostly
     assert seg.largest_share == 1.0 and Trust().check(img, seg, 140 * 140) is None
+    assert seg.completed  # its edge there is a guess: no flat area is measured from it
+    assert not segment_on(with_cloth((30, 30, 40)), model()).completed  # a plain cloth
 
 
 def test_a_print_a_little_off_the_tables_colour_stays_with_the_cloth() -> None:
