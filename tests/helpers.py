@@ -37,6 +37,14 @@ def shared_sim_library() -> Path:
     return Path(os.environ[SIM_LIBRARY_ENV])
 
 
+def child_env(data_dir: Path, **more: str) -> dict[str, str]:
+    """The environment of a flatcell process a test starts on ``data_dir``: this process's,
+    the data dir set, no database URL (the child opens the data dir's own SQLite database),
+    then ``more``."""
+    env = {k: v for k, v in os.environ.items() if k != "FLATCELL_DATABASE_URL"}
+    return {**env, "FLATCELL_DATA_DIR": str(data_dir), **more}
+
+
 def share_sim_library(data_dir: Path) -> None:
     """The data dir's simulator library (``Store.sim_library``, what its workers and cells
     use) is the run's shared one, unless the data dir has one of its own already."""

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 
@@ -13,7 +12,7 @@ from sqlalchemy import func, select
 from flatcell.config import Settings
 from flatcell.db.models import Job, PolicyVersion, WorkerRow
 from flatcell.db.session import Database
-from tests.helpers import share_sim_library
+from tests.helpers import child_env, share_sim_library
 
 pytestmark = [pytest.mark.heavy, pytest.mark.timeout(600)]
 # Three trials: the round's held-out trial (split_by_trial) must leave it an exploitation one.
@@ -25,8 +24,7 @@ ROUND = ["rl", "round", "--parent", "learned/il@1", "--explore-trials", "1",
 
 def flatcell(settings: Settings, *args: str) -> subprocess.CompletedProcess[str]:
     share_sim_library(settings.data_dir)
-    env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir), "MUJOCO_GL": "egl"}
-    env.pop("FLATCELL_DATABASE_URL", None)
+    env = child_env(settings.data_dir, MUJOCO_GL="egl")
     return subprocess.run([sys.executable, "-m", "cli", *args], env=env, capture_output=True,
                           text=True, timeout=1500)
 

@@ -13,14 +13,14 @@ import pytest
 
 from bench.server import free_port
 from real.rig import Rig, rig_settings
+from tests.helpers import child_env
 
 pytestmark = pytest.mark.timeout(300)
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def check(env: dict[str, str], tmp_path: Path) -> subprocess.CompletedProcess[str]:
-    full = {**os.environ, "FLATCELL_DATA_DIR": str(tmp_path), **env}
-    full.pop("FLATCELL_DATABASE_URL", None)
+    full = child_env(tmp_path, **env)
     return subprocess.run([sys.executable, "-m", "cli", "cell", "check", "--servo-s", "1",
                            "--ft-samples", "100", "--json"], cwd=ROOT, env=full,
                           capture_output=True, text=True, timeout=240, check=False)

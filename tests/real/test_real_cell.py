@@ -5,7 +5,6 @@ and the calibration is the one recovered from a ChArUco board on the simulated t
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -28,6 +27,7 @@ from real.cell import RealCell
 from real.charuco import calibrate_table
 from sim.charuco import DEFAULT_BOARD, render_board
 from sim.twin import SimTwin
+from tests.helpers import child_env
 
 pytestmark = pytest.mark.heavy
 
@@ -117,11 +117,10 @@ def test_a_worker_runs_a_flatten_job_on_the_real_cell(tmp_path: Path, settings: 
     with db.session(write=True) as s:
         job_id = create_job(s, "flatten", {"policy": "wrinkle", "trials": 1, "max_ops": 2},
                             created_by=None)[0].id
-    env = {**os.environ, "MUJOCO_GL": "egl", "FLATCELL_DATA_DIR": str(settings.data_dir),
-           "FLATCELL_CELL": "real", "FLATCELL_REAL_ARMS": "sim.twin:arms",
-           "FLATCELL_REAL_CAMERA": str(settings.data_dir / "twin" / "frames" / "%06d.png"),
-           "FLATCELL_REAL_CALIBRATION": str(cal), "FLATCELL_VIEWER_ENABLED": "false"}
-    env.pop("FLATCELL_DATABASE_URL", None)
+    env = child_env(settings.data_dir, MUJOCO_GL="egl", FLATCELL_CELL="real",
+                    FLATCELL_REAL_ARMS="sim.twin:arms",
+                    FLATCELL_REAL_CAMERA=str(settings.data_dir / "twin" / "frames" / "%06d.png"),
+                    FLATCELL_REAL_CALIBRATION=str(cal), FLATCELL_VIEWER_ENABLED="false")
     worker = subprocess.run([sys.executable, "-m", "cli", "worker", "--once"], cwd=ROOT,
                             env=env, capture_output=True, text=True, timeout=200, check=False)
     assert worker.returncode == 0, worker.stderr[-2000:]

@@ -27,17 +27,14 @@ from flatcell.perception import perceive
 from real.cell import RealCell, real_cell
 from real.rig import Rig, rig_process as start_rig, rig_settings
 from sim.kinematics import DualArmKinematics
-from tests.helpers import PATIENCE_S, shared_sim_library
+from tests.helpers import PATIENCE_S, child_env, shared_sim_library
 
 pytestmark = [pytest.mark.heavy, pytest.mark.timeout(600)]
 ROOT = Path(__file__).resolve().parents[2]
 
 
 def rig_env(info: dict, data_dir: Path, **more: str) -> dict[str, str]:
-    env = {**os.environ, **rig_settings(info), "FLATCELL_DATA_DIR": str(data_dir),
-           "FLATCELL_VIEWER_ENABLED": "false", **more}
-    env.pop("FLATCELL_DATABASE_URL", None)
-    return env
+    return child_env(data_dir, **rig_settings(info), FLATCELL_VIEWER_ENABLED="false", **more)
 
 
 @pytest.fixture

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import time
@@ -13,7 +12,7 @@ from flatcell.config import Settings
 from flatcell.db.models import JobStatus
 from flatcell.db.session import Database
 from flatcell.jobs.service import claim, create_job, get_job
-from tests.helpers import share_sim_library
+from tests.helpers import child_env, share_sim_library
 from worker.runner import Worker
 
 
@@ -44,10 +43,8 @@ def start_worker(settings: Settings, *, lease_s: float = 2.0, once: bool = False
     viewer (a viser server fed the cell's frames: CPU-seconds that a test of something else
     need not spend)."""
     share_sim_library(data_dir or settings.data_dir)
-    env = {**os.environ, "FLATCELL_DATA_DIR": str(data_dir or settings.data_dir),
-           "MUJOCO_GL": "egl", **({} if viewer else {"FLATCELL_VIEWER_ENABLED": "false"}),
-           **(env or {})}
-    env.pop("FLATCELL_DATABASE_URL", None)
+    env = child_env(data_dir or settings.data_dir, MUJOCO_GL="egl",
+                    **({} if viewer else {"FLATCELL_VIEWER_ENABLED": "false"}), **(env or {}))
     if data_dir is not None:
         env["FLATCELL_DATABASE_URL"] = settings.database_url
     args = [sys.executable, "-m", "cli", "worker", "--lease-s", str(lease_s)]

@@ -18,7 +18,7 @@ from flatcell.config import Settings
 from flatcell.db.models import Job, WorkerRow
 from flatcell.db.session import Database
 from flatcell.jobs.service import create_job
-from tests.helpers import hold_sqlite_write_lock
+from tests.helpers import child_env, hold_sqlite_write_lock
 from tests.worker.helpers import start_worker, stop, wait_for
 
 pytestmark = [pytest.mark.heavy, pytest.mark.timeout(300)]
@@ -58,9 +58,8 @@ def test_a_worker_outlives_a_lock_held_past_all_its_retries(
 
 def test_up_restarts_a_worker_that_was_killed(settings: Settings, tmp_path: Path,
                                               db: Database) -> None:
-    env = {**os.environ, "FLATCELL_DATA_DIR": str(settings.data_dir), "MUJOCO_GL": "egl",
-           "FLATCELL_API_PORT": str(free_port()), "FLATCELL_VIEWER_ENABLED": "false"}
-    env.pop("FLATCELL_DATABASE_URL", None)
+    env = child_env(settings.data_dir, MUJOCO_GL="egl", FLATCELL_API_PORT=str(free_port()),
+                    FLATCELL_VIEWER_ENABLED="false")
     out = tmp_path / "up.log"
     with out.open("wb") as f:
         up = subprocess.Popen([sys.executable, "-m", "cli", "up", "--workers", "1"], env=env,
