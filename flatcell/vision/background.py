@@ -157,7 +157,7 @@ def segment_on(image: np.ndarray, background: BackgroundModel, *, kernel_px: int
     if region[1] < JOIN_SHARE * differs:
         region = _joined(opened, differs, region)
     joined = region is not largest  # the pieces were joined (else the largest is kept)
-    mask, closed = _print_filled(region[0])  # its area and centroid change with the holes filled
+    mask, notched = _print_filled(region[0])  # its area and centroid change with holes filled
     area = int(mask.sum())
     if area < min_fraction * mask.size:
         pieces = (f"; {differs} px differ in pieces (a print in the table's colour?)"
@@ -168,7 +168,7 @@ def segment_on(image: np.ndarray, background: BackgroundModel, *, kernel_px: int
     return Segmentation(mask=mask, seg=masked(image, mask), area_px=area,
                         centroid=(float(xs.mean()), float(ys.mean())),
                         threshold=float(np.median(cut)),
-                        largest_share=region[1] / differs, completed=joined or closed)
+                        largest_share=region[1] / differs, completed=joined or notched)
 
 
 def _hysteresis(diff: np.ndarray, cut: np.ndarray, weak_cut: float) -> np.ndarray:
