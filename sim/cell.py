@@ -44,7 +44,7 @@ from sim.scene import (
 )
 from sim.shapes import SHAPES, piece
 from sim.stability import check_stable
-from sim.states import COVERAGE_WINDOW, TIERS, deformed_grid
+from sim.states import COVERAGE_WINDOW, IN_VIEW_MARGIN_PX, TIERS, deformed_grid
 
 __all__ = ["OperationConfig", "SimCell"]
 
@@ -376,11 +376,17 @@ class SimCell(Cell):
                     self.settle(0.5, 2.0)
             except CellUnstable:
                 continue
-            if low <= self.geometric_coverage() <= high:
+            if low <= self.geometric_coverage() <= high and self.in_view(IN_VIEW_MARGIN_PX):
                 self._unstable = None
                 self.data.time = 0.0
                 return
-        raise CellUnstable(f"no stable initial state in the coverage window for seed {seed}")
+        raise CellUnstable(f"no stable initial state in the coverage window and the camera's "
+                           f"view for seed {seed}")
+
+    def in_view(self, margin_px: int) -> bool:
+        """Whether the cloth lies at least ``margin_px`` inside the top camera's picture."""
+        m, k = self._projected(), margin_px
+        return not (m[:k].any() or m[-k:].any() or m[:, :k].any() or m[:, -k:].any())
 
     def reset_to(self, cloth: np.ndarray, settle_s: float = 0.5) -> Observation:
         """Start from a given cloth shape ((N, 3) vertex positions), settled: for tests and

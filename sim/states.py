@@ -19,7 +19,13 @@ import numpy as np
 TIERS = ("buckles", "corner", "crumpled")
 # A start's coverage must lie in its tier's window, else the generator draws again.
 COVERAGE_WINDOW = {"buckles": (0.60, 0.92), "corner": (0.60, 0.92), "crumpled": (0.40, 0.85)}
-STATES_VERSION = "s1"  # bump when the generator changes: stored state libraries are keyed by it
+# bump when the generator changes: stored state libraries are keyed by it (s2: every start in
+# the camera's view)
+STATES_VERSION = "s2"
+# Every start lies this far inside the top camera's picture: the largest calibration error an
+# appearance set draws (3 px) and the confidence check's border, so no picture of a start
+# shows the cloth leaving the view (s1 made seed 5044's corner start touching the right edge).
+IN_VIEW_MARGIN_PX = 4
 VERTEX_RADIUS_M = 0.002
 HALF_SIDE_M = 0.175
 

@@ -7,13 +7,14 @@ import mujoco
 import numpy as np
 import pytest
 
+from flatcell.episode import Seeing
 from flatcell.perception import perceive
 from sim.cell import SimCell
 from sim.fabrics import FABRICS
 from sim.library import library_key
 from sim.scene import SceneConfig
 from sim.shapes import SHAPES, piece
-from sim.states import COVERAGE_WINDOW
+from sim.states import COVERAGE_WINDOW, IN_VIEW_MARGIN_PX
 from tests.helpers import shared_sim_library
 
 pytestmark = pytest.mark.heavy
@@ -92,3 +93,13 @@ def test_a_crumpled_start_is_layered_and_in_its_window(shaped: SimCell) -> None:
     assert all(shaped.data.mocap_pos[shaped.index.mocap[f"{s}_pad"]][2] > 0.1
                for s in ("left", "right"))  # the pads are home, out of the way
     mujoco.mj_forward(shaped.model, shaped.data)
+
+
+def test_every_start_lies_inside_the_cameras_view(shaped: SimCell) -> None:
+    """Seed 5044's corner start touched the picture's right edge (generator s1): the trial was
+    refused before its first operation, for every policy. A start is drawn again until the
+    cloth lies inside the view by the largest calibration error a picture adds."""
+    obs = shaped.reset(5044, "I", "corner")
+    assert shaped.in_view(IN_VIEW_MARGIN_PX)
+    assert not shaped.in_view(shaped.scene_config.image_size)  # the test can fail: a margin
+    assert Seeing()(obs).refusal is None
