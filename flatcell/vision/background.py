@@ -24,10 +24,12 @@ captured once with ``flatcell calibrate background``), fabric is what differs fr
    and come apart. While no region holds ``JOIN_SHARE`` of what differs from the table, the
    pieces are closed with ever larger discs (``_joined``); and where the filled holes are over
    ``HOLE_SHARE`` of the mask, the notches such squares leave on the cloth's edge are closed
-   with a disc twice a typical hole's side (``_print_filled``). Pieces further apart than the
-   largest disc stay apart. The share of what differs that the mask holds is kept
+   with a disc twice a typical hole's side (``_print_filled``). Pieces that enclose none of the
+   table's colour (two garments, a shadow beside the cloth), or lie further apart than the
+   largest disc, stay apart. The share of what differs that the mask holds is kept
    (``largest_share``): the confidence check refuses a mask under 90% of it, and a flat area
-   measured from one (``flatcell.vision.confidence.Trust.pieces``).
+   measured from one (``flatcell.vision.confidence.Trust.pieces``). A mask completed so says
+   it (``Segmentation.completed``): it is acted on, but no flat area is measured from it.
 
 The result is the same :class:`Segmentation` as ``segment`` gives, so everything after it
 (coverage, candidates, the networks' input) is unchanged.
