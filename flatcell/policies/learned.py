@@ -18,7 +18,11 @@ that would pick (nearly) the same pair again takes the best pair of the PN map t
 near a failed one. A deterministic policy otherwise repeats a failed pull until the trial ends.
 
 ``tta``: the networks see the image and its three flips in one batch; the maps and actions are
-flipped back and averaged (a steadier decision for about twice the time).
+flipped back and averaged (a steadier decision for about twice the time). With a critic, its Q
+of each pair is the mean over the four flips too (the pair flipped with the picture): a picture
+and its mirror image then get nearly the same Q for each pair, mirrored (exactly, but for the
+crop's and the candidate grid's pixel rounding), and the choice among near-equal pairs
+hinges less on a pixel of the picture.
 
 Beyond the paper, ``pairs``: ``sides`` (the paper's: the left arm's point left of the centre
 line, the right arm's right of it) or ``any``: two grid points anywhere on the fabric (the
@@ -245,11 +249,20 @@ class LearnedPolicy(Policy):
 
     @torch.inference_mode()
     def q_values(self, pred: Prediction, pairs: list[np.ndarray]) -> np.ndarray:
-        """The critic's pessimistic Q of each pair ([x_l, y_l, x_r, y_r] source px)."""
+        """The critic's pessimistic Q of each pair ([x_l, y_l, x_r, y_r] source px); with
+        ``tta``, its mean over the four flips of the picture and the pair."""
         assert self.critic is not None and pred.state is not None
-        units = np.stack([pred.crop.to_unit(p.reshape(2, 2)).ravel() for p in pairs])
-        return self.critic.rank_actions(*pred.state, torch.from_numpy(units).float().to(
-            self.device)).cpu().numpy()
+        units = torch.from_numpy(np.stack([pred.crop.to_unit(p.reshape(2, 2)).ravel()
+                                           for p in pairs])).float().to(self.device)
+        if not self.tta:
+            return self.critic.rank_actions(*pred.state, units).cpu().numpy()
+        qs = []
+        for h, v in zip(*TTA_FLIPS, strict=True):
+            hs, vs = h.reshape(1), v.reshape(1)
+            seg, grasp, mask = (flip_images(z, hs, vs) for z in pred.state)
+            qs.append(self.critic.rank_actions(seg, grasp, mask, flip_points(
+                units, hs.expand(len(units)), vs.expand(len(units)))))
+        return torch.stack(qs).mean(0).cpu().numpy()
 
     def candidate_pairs(self, seen: Perception, k: int) -> list[np.ndarray]:
         """The pairs the critic's decision chooses among, the AN's and the PN map's first, then

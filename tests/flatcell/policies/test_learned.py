@@ -77,3 +77,32 @@ def test_a_pull_that_changed_nothing_is_not_repeated(seen: Perception) -> None:
     plain = LearnedPolicy(IL.path, avoid_repeats=False)
     assert (plain.act(seen, np.random.default_rng(0)).as_array() == first).all()
     assert (plain.act(seen, np.random.default_rng(0)).as_array() == first).all()
+
+
+def test_with_tta_the_critic_scores_a_mirrored_picture_as_the_picture() -> None:
+    """tta averages the critic's Q over the picture's four flips too: the mirror image's Q of
+    each mirrored pair is the picture's (up to the crop's pixel rounding), and it picks the
+    mirrored pair; without it the critic's scores of the two differ twice as much."""
+    from sim.cell import SimCell
+
+    rl5 = next(s for s in SHIPPED if (s.name, s.version) == ("rl", 5))
+    cell = SimCell("I", library=shared_sim_library())
+    try:
+        obs = cell.reset(5001)
+        full = cell.full_area_px
+    finally:
+        cell.close()
+    seen = perceive(obs.image, full_area_px=full)
+    mirror = perceive(np.ascontiguousarray(obs.image[:, ::-1]), full_area_px=full)
+    w = obs.image.shape[1]
+    gaps = {}
+    for tta in (False, True):
+        policy = LearnedPolicy(rl5.path, tta=tta)
+        pairs = policy.candidate_pairs(seen, 8)
+        mirrored = [np.array([w - 1 - p[2], p[3], w - 1 - p[0], p[1]], float) for p in pairs]
+        q = policy.q_values(policy.predict(seen), pairs)
+        qm = policy.q_values(policy.predict(mirror), mirrored)
+        gaps[tta] = float(np.abs(q - qm).max())
+        if tta:
+            assert int(np.argmax(q)) == int(np.argmax(qm))
+    assert gaps[True] < 0.05 and gaps[True] < 0.6 * gaps[False], gaps
