@@ -3,6 +3,8 @@ its starts are seeded like the square's, and the square is the paper's cloth unc
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import mujoco
 import numpy as np
 import pytest
@@ -58,8 +60,12 @@ def test_a_piece_is_a_new_library_folder_and_the_squares_keeps_its_name() -> Non
 
 
 @pytest.fixture(scope="module")
-def shaped() -> SimCell:
-    return SimCell("I", library=shared_sim_library())
+def shaped() -> Iterator[SimCell]:
+    # closed here, on the test's thread: a renderer left to the garbage collector may be freed
+    # on another thread, where its EGL context cannot be made current (EGL_BAD_ACCESS)
+    c = SimCell("I", library=shared_sim_library())
+    yield c
+    c.close()
 
 
 @pytest.mark.parametrize("name", ["circle", "shirt-front"])
