@@ -82,11 +82,13 @@ def run(*, quick: bool = False, seeds: int = 50) -> dict[str, Any]:
                                     .segmentation.mask, truth))
             except NoFabricError:
                 iou_old.append(0.0)
+            old_ms = 1000 * (time.perf_counter() - t)
+            t = time.perf_counter()
+            seen = see(obs, None)  # the pipeline the set uses; no fabric found: an empty mask
+            perceive_ms.append(old_ms if obs.background is None
+                               else 1000 * (time.perf_counter() - t))
             if obs.background is not None:
-                t = time.perf_counter()  # the background model's pipeline is the one used
-                iou_new.append(mask_iou(see(obs, None).segmentation.mask, truth))  # none: 0
-            perceive_ms.append(1000 * (time.perf_counter() - t))
-            seen = see(obs, None)
+                iou_new.append(mask_iou(seen.segmentation.mask, truth))
             good_refused += seen.refusal is not None  # no fabric found is a refusal too
             if seen.refusal is None:  # the coverage the cell judges by, over the true one
                 gauge.append(seen.coverage / (float(truth.sum()) / flat_true_px))

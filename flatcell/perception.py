@@ -142,13 +142,13 @@ def measure_flat_area(image: np.ndarray, settings: PerceptionSettings = Percepti
     touches = settings.trust.border(seg)
     if touches is not None:
         raise ValueError(f"cannot measure the flat area: {touches}")
-    pieces = settings.trust.pieces(seg)
-    if pieces is None and seg.completed:
-        pieces = ("the cloth's print is the table's own colour, so its squares on the edge "
-                  "cannot be told from the table")
-    if pieces is not None:
-        raise ValueError(f"cannot measure the flat area: {pieces}; lay it on a table of "
-                         f"another colour")
+    why = settings.trust.pieces(seg)
+    if why is None and seg.completed:
+        why = ("the cloth's print is the table's own colour, so its squares on the edge cannot "
+               "be told from the table")
+    if why is not None:
+        raise ValueError(f"cannot measure the flat area: {why}; lay it on a table of another "
+                         f"colour")
     return seg.area_px
 
 

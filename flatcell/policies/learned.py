@@ -19,11 +19,10 @@ near a failed one. A deterministic policy otherwise repeats a failed pull until 
 
 ``tta``: the networks see the image and its three flips in one batch; the maps and actions are
 flipped back and averaged (a steadier decision; rl@5's takes 38 ms instead of 14 on one CPU
-thread). With a critic, its Q
-of each pair is the mean over the four flips too (the pair flipped with the picture): a picture
-and its mirror image then get nearly the same Q for each pair, mirrored (exactly, but for the
-crop's and the candidate grid's pixel rounding), and the choice among near-equal pairs
-hinges less on a pixel of the picture.
+thread). With a critic, its Q of each pair is the mean over the four flips too (the pair
+flipped with the picture): a picture and its mirror image then get nearly the same Q for each
+pair, mirrored (exactly, but for the crop's and the candidate grid's pixel rounding), and the
+choice among near-equal pairs hinges less on a pixel of the picture.
 
 Beyond the paper, ``pairs``: ``sides`` (the paper's: the left arm's point left of the centre
 line, the right arm's right of it) or ``any``: two grid points anywhere on the fabric (the

@@ -35,8 +35,6 @@ def test_same_seed_same_start_and_same_trajectory() -> None:
     assert np.array_equal(a.cloth(), b.cloth())
     a.close()
     b.close()
-    a.close()
-    b.close()
 
 
 def test_different_seeds_give_different_starts(cell: SimCell) -> None:

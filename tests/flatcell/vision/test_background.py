@@ -86,7 +86,7 @@ def test_checks_whose_light_squares_are_the_tables_colour_are_one_cloth() -> Non
     truth = np.zeros((256, 256), np.uint8)
     truth[60:200, 60:200] = 1
     # the two light corner squares stay mostly out: a notch open on two sides is the table's
-    assert float((seg.mask & truth).sum()) / float((seg.mask | truth).sum()) > 0.8
+    assert iou_of(seg.mask, truth) > 0.8
     assert seg.mask[100:165, 100:165].all()  # the inner light squares
     assert seg.mask[60:95, 95:130].mean() > 0.7  # a light square on the edge, mostly
     assert seg.largest_share == 1.0 and Trust().check(img, seg, 140 * 140) is None

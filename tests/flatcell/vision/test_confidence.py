@@ -57,12 +57,10 @@ def test_a_jump_no_pull_can_make_is_refused_and_a_pull_is_not() -> None:
 def test_fabric_in_pieces_too_far_apart_to_join_is_refused() -> None:
     """Against the empty table, two pieces of fabric far apart (two garments, or a print the
     segmentation could not join): the mask is one of them, and is not acted on."""
-    from flatcell.vision.background import BackgroundModel, segment_on
+    from flatcell.vision.background import segment_on
+    from tests.flatcell.vision.test_background import grey_table
 
-    rng = np.random.default_rng(0)
-    grey = np.full((256, 256, 3), 180, np.uint8)
-    table = BackgroundModel.fit([np.clip(grey + rng.normal(0, 2, grey.shape), 0, 255)
-                                 .astype(np.uint8) for _ in range(3)])
+    grey, table = grey_table()
     one, two = grey.copy(), grey.copy()
     one[40:110, 30:100] = 40
     two[40:110, 30:100] = two[150:220, 150:220] = 40
