@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 from rich.markup import escape
 
-from cli.common import database, err
+from cli.common import database, err, refusals
 from flatcell.config import get_settings
 
 
@@ -29,7 +29,7 @@ def bootstrap(
     settings = get_settings()
     keyfile = settings.data_dir / "starter-keys.txt"
     db = database()
-    with db.session(write=True) as s:
+    with refusals(), db.session(write=True) as s:  # no tables yet: says to run db upgrade
         created = ensure_starter_keys(s, keyfile)  # printed once, below, never again
         empty = (s.scalar(select(func.count(Image.id))) == 0
                  and s.scalar(select(func.count(Job.id))) == 0)

@@ -11,7 +11,7 @@ import typer
 from rich.markup import escape
 from rich.progress import track
 
-from cli.common import database, err, fail, session
+from cli.common import database, err, fail, refusals, session
 from flatcell.config import get_settings
 
 
@@ -25,19 +25,23 @@ def _ingest_many(items: list[tuple[str, bytes]], source: str,
     store = Store(settings.data_dir)
     db = database()
     added = seen = 0
-    for name, data in track(items, description="ingesting", console=err):
-        try:
-            # Decoded and segmented before the write lock is taken: a long import beside a
-            # running deployment holds SQLite's lock for one row at a time, never for a decode.
-            prepared = prepare(data, settings, name=name)
-            with db.session(write=True) as s:
-                _, created = ingest(s, store, prepared, settings, source=source,
-                                    name=name, fabric_code=fabric)
-        except FlatcellError as exc:
-            err.print(f"[yellow]skipped[/yellow] {escape(exc.message)}")
-            continue
-        added += created
-        seen += not created
+    # A bad file is skipped (FlatcellError, below); the database's errors (no tables yet,
+    # locked) end the import as one line (refusals).
+    with refusals():
+        for name, data in track(items, description="ingesting", console=err):
+            try:
+                # Decoded and segmented before the write lock is taken: a long import beside
+                # a running deployment holds SQLite's lock for one row at a time, never for a
+                # decode.
+                prepared = prepare(data, settings, name=name)
+                with db.session(write=True) as s:
+                    _, created = ingest(s, store, prepared, settings, source=source,
+                                        name=name, fabric_code=fabric)
+            except FlatcellError as exc:
+                err.print(f"[yellow]skipped[/yellow] {escape(exc.message)}")
+                continue
+            added += created
+            seen += not created
     db.dispose()
     return added, seen
 

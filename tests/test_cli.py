@@ -106,9 +106,10 @@ def test_db_upgrade_creates_the_database_and_a_second_run_changes_nothing(tmp_pa
     fresh = Settings(data_dir=tmp_path / "fresh", _env_file=None)  # type: ignore[call-arg]
     fresh.data_dir.mkdir()
     # Before it, a command says what to run, in one line, not with a traceback.
-    early = run(fresh, "keys", "list", ok=False)
-    assert early.returncode == 2 and "Traceback" not in early.stderr, early.stderr
-    assert "no such table" in early.stderr and "run `flatcell db upgrade`" in early.stderr
+    for command in (("keys", "list"), ("bootstrap",), ("synth-images", "1")):
+        early = run(fresh, *command, ok=False)
+        assert early.returncode == 2 and "Traceback" not in early.stderr, (command, early.stderr)
+        assert "no such table" in early.stderr and "run `flatcell db upgrade`" in early.stderr
     assert "database at head" in run(fresh, "db", "upgrade").stderr
     first = sqlite_dump(fresh)
     head = ScriptDirectory.from_config(alembic_config(fresh.database_url)).get_current_head()
