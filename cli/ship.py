@@ -25,6 +25,9 @@ def ship(
                                        "(two points anywhere, arms uncrossed)")] = "sides",
     guard: Annotated[bool, typer.Option(help="RL policies: never execute a pair the critic "
                                         "expects to lose coverage (docs/starts.md)")] = False,
+    wrinkle: Annotated[bool, typer.Option(help="decision=critic: the wrinkle baseline's pair is "
+                                          "one more the critic scores (docs/starts.md)")]
+    = False,
     parent: Annotated[str | None, typer.Option(
         help="RL policies: the parent's shipped name (e.g. learned/rl@1)")] = None,
 ) -> None:
@@ -35,8 +38,11 @@ def ship(
         fail(f"unknown decision {decision!r}; use an, pn or critic")
     if pairs not in ("sides", "any"):
         fail(f"unknown pairs {pairs!r}; use sides or any")
+    if wrinkle and decision != "critic":
+        fail("--wrinkle adds a pair for the critic to score: it needs --decision critic")
     with session() as s:
         size = pack(s, get_settings().data_dir, policy, out,
                     options={"decision": decision, "avoid_repeats": avoid_repeats, "tta": tta,
-                             "top_k": top_k, "pairs": pairs, "guard": guard}, parent=parent)
+                             "top_k": top_k, "pairs": pairs, "guard": guard, "wrinkle": wrinkle},
+                    parent=parent)
     err.print(f"{policy} → {out} ({size / 2**20:.1f} MiB)")

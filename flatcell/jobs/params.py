@@ -97,7 +97,8 @@ LEARNED_OPTIONS: dict[str, tuple[str, ...]] = {"decision": ("an", "pn", "critic"
                                                "tta": ("true", "false"),
                                                "top_k": tuple(str(k) for k in range(1, 65)),
                                                "pairs": ("sides", "any"),
-                                               "guard": ("true", "false")}
+                                               "guard": ("true", "false"),
+                                               "wrinkle": ("true", "false")}
 
 
 class LearnedOptions(TypedDict, total=False):
@@ -110,6 +111,7 @@ class LearnedOptions(TypedDict, total=False):
     top_k: int
     pairs: Literal["sides", "any"]
     guard: bool
+    wrinkle: bool
 
 
 def parse_learned(name: str) -> tuple[str, LearnedOptions]:

@@ -34,6 +34,12 @@ Beyond the paper, ``guard`` (do no harm; policies with a critic): a pair whose p
 is below ``GUARD_Q`` (the critic expects it to lose coverage) is not executed; the critic's
 best pair among four times as many is taken instead, and when none is expected to keep the
 cloth, the policy raises ``NoSafeAction`` and the episode stops the trial.
+
+Beyond the paper, ``wrinkle`` (policies with a critic, ``decision=critic``): the wrinkle
+baseline's pair (``flatcell.policies.wrinkle``: across the largest ridge of the shading) is one
+more pair the critic scores. The networks were trained on the square; on a cut piece whose
+picture they have not learnt, the pair a detector reads off the picture as it is stays in the
+running, and the critic decides.
 """
 
 from __future__ import annotations
@@ -53,6 +59,7 @@ from flatcell.learning.data import crop_for, flip_images, flip_points, preproces
 from flatcell.learning.train import checkpoint_blob, load_checkpoint
 from flatcell.perception import Perception
 from flatcell.policies import NoSafeAction, Policy
+from flatcell.policies.wrinkle import WrinkleBaseline
 from flatcell.vision.candidates import grid_candidates, nearest
 
 Decision = Literal["an", "pn", "critic"]
@@ -75,7 +82,8 @@ class LearnedPolicy(Policy):
                  decision: Decision | None = None, snap: bool | None = None,
                  avoid_repeats: bool | None = None, tta: bool | None = None,
                  top_k: int | None = None, pairs: Pairs | None = None,
-                 guard: bool | None = None, min_gain: float = 0.005,
+                 guard: bool | None = None, wrinkle: bool | None = None,
+                 min_gain: float = 0.005,
                  repeat_px: float = 12.0, device: str = "cpu") -> None:
         """Options left as None take the checkpoint's own (a shipped policy's), else the
         paper's decision (AN, snapped) with repeats avoided."""
@@ -94,11 +102,16 @@ class LearnedPolicy(Policy):
         self.critic = load_critic(blob, device)
         self.pairs: Pairs = own.get("pairs", "sides") if pairs is None else pairs
         self.guard = own.get("guard", False) if guard is None else guard
+        self.wrinkle = own.get("wrinkle", False) if wrinkle is None else wrinkle
         for wants, what in ((self.decision == "critic", "decision=critic"),
-                            (self.guard, "guard=true")):
+                            (self.guard, "guard=true"), (self.wrinkle, "wrinkle=true")):
             if wants and self.critic is None:
                 raise ValueError(f"{name} has no critic (only RL policies do): {what} "
                                  f"needs one")
+        if self.wrinkle and self.decision != "critic":
+            raise ValueError(f"wrinkle=true adds a pair for the critic to score: it needs "
+                             f"decision=critic, not decision={self.decision}")
+        self._detector = WrinkleBaseline()
         self.min_gain = min_gain
         self.repeat_px = repeat_px
         # Module.to takes memory_format; torch's overloads do not list it.
@@ -231,6 +244,8 @@ class LearnedPolicy(Policy):
         each candidate's pessimistic Q, the candidates). With ``guard``, a best Q that expects
         a loss widens the search to four times as many pairs, then raises NoSafeAction."""
         pairs = [self._snapped(seen, pred), self._pn_pair(seen, pred)]
+        if self.wrinkle:
+            pairs.append(self.wrinkle_pair(seen))
         pairs = [p for p in pairs if not self._is_failed(p)] + self._top_pairs(seen, pred,
                                                                               self.top_k)
         if not pairs:  # every pair has failed: the AN's, as the paper would
@@ -246,6 +261,12 @@ class LearnedPolicy(Policy):
                     f"the critic expects each of {len(pairs)} pairs to lose coverage (best "
                     f"Q {q.max():+.3f}, the guard's limit {GUARD_Q:+.2f}): not acting")
         return pairs[int(np.argmax(q))], q, pairs
+
+    def wrinkle_pair(self, seen: Perception) -> np.ndarray:
+        """The wrinkle baseline's pair as [x_l, y_l, x_r, y_r] (its points are candidates of
+        the paper's split, which ``pairs=any`` also allows)."""
+        a = self._detector.act(seen, np.random.default_rng(0))
+        return np.array([*a.left, *a.right], dtype=float)
 
     @torch.inference_mode()
     def q_values(self, pred: Prediction, pairs: list[np.ndarray]) -> np.ndarray:
@@ -265,12 +286,15 @@ class LearnedPolicy(Policy):
         return torch.stack(qs).mean(0).cpu().numpy()
 
     def candidate_pairs(self, seen: Perception, k: int) -> list[np.ndarray]:
-        """The pairs the critic's decision chooses among, the AN's and the PN map's first, then
-        the map's best, without repeats: what collect branches try (`worker.branches`)."""
+        """The pairs the critic's decision chooses among, the AN's and the PN map's first (and
+        the wrinkle baseline's, with ``wrinkle``), then the map's best, without repeats: what
+        collect branches try (`worker.branches`)."""
         pred = self.predict(seen)
         out: list[np.ndarray] = []
-        for p in [self._snapped(seen, pred), self._pn_pair(seen, pred),
-                  *self._top_pairs(seen, pred, k)]:
+        own = [self._snapped(seen, pred), self._pn_pair(seen, pred)]
+        if self.wrinkle:
+            own.append(self.wrinkle_pair(seen))
+        for p in [*own, *self._top_pairs(seen, pred, k)]:
             if not any(np.array_equal(p, q) for q in out):
                 out.append(p)
         return out

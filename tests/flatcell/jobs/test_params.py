@@ -240,7 +240,8 @@ def test_learned_options_parse(query: str, options: dict[str, str | bool]) -> No
     ("avoid_repeats=True", "choose from ['true', 'false']"),  # the values are lower case
     ("snap", "snap=''"),
     ("speed=fast", ("unknown option 'speed' of learned/il@1; choose from "
-                    "['avoid_repeats', 'decision', 'guard', 'pairs', 'snap', 'top_k', 'tta']")),
+                    "['avoid_repeats', 'decision', 'guard', 'pairs', 'snap', 'top_k', 'tta', "
+                    "'wrinkle']")),
 ])
 def test_bad_learned_options_are_refused_naming_the_allowed_values(query: str, says: str) -> None:
     name = f"learned/il@1?{query}"

@@ -106,3 +106,31 @@ def test_with_tta_the_critic_scores_a_mirrored_picture_as_the_picture() -> None:
         if tta:
             assert int(np.argmax(q)) == int(np.argmax(qm))
     assert gaps[True] < 0.05 and gaps[True] < 0.6 * gaps[False], gaps
+
+
+def test_with_wrinkle_the_critic_also_scores_the_wrinkle_baselines_pair(seen: Perception) -> None:
+    """wrinkle=true: the wrinkle baseline's pair is one more pair the critic chooses among
+    (and collect branches try); the best-scored pair is executed."""
+    from flatcell.cell import Action
+    from flatcell.jobs.params import parse_learned
+    from flatcell.policies.wrinkle import WrinkleBaseline
+
+    rl4 = next(s for s in SHIPPED if (s.name, s.version) == ("rl", 4))
+    detector = WrinkleBaseline().act(seen, np.random.default_rng(0))
+    wrinkle = np.array([*detector.left, *detector.right], dtype=float)
+    policy = LearnedPolicy(rl4.path, wrinkle=True)
+    chosen, q, pairs = policy.critic_choice(seen, policy.predict(seen))
+    at = [k for k, p in enumerate(pairs) if np.array_equal(p, wrinkle)]
+    assert at, "the wrinkle baseline's pair is not among the critic's"
+    assert np.array_equal(chosen, pairs[int(np.argmax(q))]) and q[at[0]] <= q.max()
+    plain = LearnedPolicy(rl4.path)
+    assert len(plain.critic_choice(seen, plain.predict(seen))[2]) == len(pairs) - 1
+    assert any(np.array_equal(p, wrinkle) for p in policy.candidate_pairs(seen, 3))
+    assert policy.act(seen, np.random.default_rng(0)) == Action.from_array(chosen)
+    with pytest.raises(ValueError, match="has no critic"):
+        LearnedPolicy(IL.path, wrinkle=True)
+    with pytest.raises(ValueError, match="needs decision=critic"):
+        LearnedPolicy(rl4.path, wrinkle=True, decision="an")
+    assert parse_learned("learned/rl@4?wrinkle=true")[1] == {"wrinkle": True}
+    with pytest.raises(ValueError, match="wrinkle='yes'"):
+        parse_learned("learned/rl@4?wrinkle=yes")
