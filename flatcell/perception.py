@@ -62,6 +62,16 @@ class Perception:
     def outline(self) -> list[list[list[int]]]:
         return outline(self.segmentation.mask)
 
+    @property
+    def outline_note(self) -> str | None:
+        """What a supervisor should know about the outline though it is acted on, or None:
+        a mask completed from pieces (``Segmentation.completed``)."""
+        if not self.segmentation.completed:
+            return None
+        return ("completed: the cloth's print has the table's own colour, so its pieces were "
+                "joined and its edge's notches closed; where the print meets the edge, the "
+                "outline may be off")
+
 
 def segment_image(image: np.ndarray, settings: PerceptionSettings = PerceptionSettings(), *,
                   background: BackgroundModel | None = None) -> Segmentation:

@@ -90,7 +90,8 @@ def step_row(ctx: JobContext, trial_id: int, t: Transition,
                 noise_px=None if t.noise_px is None else t.noise_px.round(3).tolist(),
                 peak_force_n=o.peak_force_n, travel_m=o.travel_m, stop_reason=o.stop_reason,
                 error=o.error, timings_s={k: round(v, 4) for k, v in o.timings_s.items()},
-                status="ok" if o.ok else "failed", state=t.snapshot, outline=t.seen.outline)
+                status="ok" if o.ok else "failed", state=t.snapshot, outline=t.seen.outline,
+                outline_note=t.seen.outline_note)
     if t.recording is not None and t.recording.usable:
         rel = Store.replay_rel(trial_id, t.index)
         t.recording.save(ctx.store.path(rel))

@@ -312,6 +312,9 @@ class StepPublic(ORM):
     replay: bool = Field(False, description="a 3-D record of this step can be replayed")
     outline: list[list[list[int]]] | None = Field(None, description=(
         "the fabric mask's outline on the before image: polygons of [x, y] pixels"))
+    outline_note: str | None = Field(None, description=(
+        "what to know about that outline though it was acted on (e.g. completed: a print in "
+        "the table's own colour, its pieces joined), or null"))
     refusal: str | None = Field(None, description=(
         "why perception would not act on the after image (the trial stopped there), or null"))
 

@@ -388,6 +388,7 @@ class Step(Base):
     state: Mapped[bytes | None] = mapped_column(LargeBinary, deferred=True)
     replay_file: Mapped[str | None] = mapped_column(String(255))  # 3-D record (sim.replay)
     outline: Mapped[list | None] = mapped_column(JSON)  # the before image's fabric mask outline
+    outline_note: Mapped[str | None] = mapped_column(Text)  # e.g. completed (Perception's)
     refusal: Mapped[str | None] = mapped_column(Text)  # why its after image was not acted on
     created_at: Mapped[dt.datetime] = mapped_column(DateTime, default=utcnow)
 

@@ -1931,6 +1931,11 @@ export interface components {
              * @description the fabric mask's outline on the before image: polygons of [x, y] pixels
              */
             outline?: number[][][] | null;
+            /**
+             * Outline Note
+             * @description what to know about that outline though it was acted on (e.g. completed: a print in the table's own colour, its pieces joined), or null
+             */
+            outline_note?: string | null;
             /** Peak Force N */
             peak_force_n: number | null;
             /**

@@ -109,6 +109,7 @@ export function stepHtml(s: StepPublic, imagePx: number): string {
       <dt>Peak force</dt><dd class="force">${s.peak_force_n === null ? "–" : `${num(s.peak_force_n, 1)} N`}</dd>
       <dt>Stop</dt><dd class="stop-reason">${esc(s.stop_reason)}</dd>
       ${s.error && s.after_url ? `<dt>Error</dt><dd class="step-error">${esc(s.error)}</dd>` : ""}
+      ${s.outline_note ? `<dt>Outline</dt><dd class="step-outline-note warning" title="perception acted on this outline: check it against the before image">${esc(s.outline_note)}</dd>` : ""}
       ${s.refusal ? `<dt>${isStopped(s.refusal) ? "Stopped" : "Refused"}</dt><dd class="step-refusal warning" title="${isStopped(s.refusal) ? "the trial was stopped here to do no harm" : "perception would not act on the after image: the trial stopped there"}">${esc(s.refusal)}</dd>` : ""}
     </dl>
     ${s.replay ? `<button type="button" class="replay" data-step-id="${esc(s.id)}" data-step-index="${esc(s.index)}">Replay in 3D</button>` : ""}

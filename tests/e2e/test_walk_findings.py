@@ -26,6 +26,7 @@ from tests.helpers import client, fabric_png, running_server
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300)]
 
 SQUARE = [[[60, 60], [190, 60], [190, 190], [60, 190]]]
+COMPLETED = "completed: the cloth's print has the table's own colour"  # a step's outline note
 
 
 def test_a_suggestion_backspace_the_waiting_result_and_the_outline(
@@ -97,7 +98,8 @@ def _stored_trial(db: Database, store: Store, job_id: int) -> tuple[int, int]:
         step = Step(trial_id=trial.id, index=0, status="ok", before_sha=store.put_step_png(png),
                     after_sha=store.put_step_png(fabric_png(12)), coverage_before=0.626,
                     coverage_after=1.008, action_px=[80, 120, 170, 120], reward=1.0,
-                    peak_force_n=2.5, travel_m=0.05, stop_reason="force", outline=SQUARE)
+                    peak_force_n=2.5, travel_m=0.05, stop_reason="force", outline=SQUARE,
+                    outline_note=COMPLETED)
         s.add(step)
         s.flush()
         return trial.id, step.id
@@ -220,6 +222,8 @@ def test_the_dashboard_at_1400_px(server: str, keys, db: Database, store: Store,
         expect(svg).to_be_hidden()
         page.locator("section#trial input.trial-outline").check()
         expect(svg).to_be_visible()
+        # What perception noted about that outline, beside it, in words.
+        expect(step.locator("dd.step-outline-note")).to_have_text(COMPLETED)
 
         # The curves in words: no build-time names, no raw metric keys as captions.
         page.select_option("#curve-policy", "learned/rl@2")

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from flatcell.perception import perceive
 from flatcell.vision.background import BackgroundModel, segment_on
 from flatcell.vision.confidence import Trust
 from flatcell.vision.segment import NoFabricError, segment
@@ -92,6 +93,11 @@ def test_checks_whose_light_squares_are_the_tables_colour_are_one_cloth() -> Non
     assert seg.largest_share == 1.0 and Trust().check(img, seg, 140 * 140) is None
     assert seg.completed  # its edge there is a guess: no flat area is measured from it
     assert not segment_on(with_cloth((30, 30, 40)), model()).completed  # a plain cloth
+    # and the trial view says so beside the outline (each step stores the note)
+    note = perceive(img, full_area_px=140 * 140, background=table).outline_note
+    assert note is not None and note.startswith("completed")
+    assert perceive(with_cloth((30, 30, 40)), full_area_px=140 * 140,
+                    background=model()).outline_note is None
 
 
 def test_a_print_a_little_off_the_tables_colour_stays_with_the_cloth() -> None:
