@@ -44,9 +44,16 @@ def _trained(session: Session, name: str) -> None:
         raise InvalidInput(f"unknown policy {name!r}: no trained checkpoint of that name "
                            f"and version")
     base, options = parse_learned(name)
-    if options.get("decision") == "critic" and not row.config.get("critic"):
-        raise InvalidInput(f"{name!r}: decision=critic needs a policy with a critic (one "
+    own = {**row.config.get("policy", {}), **options}  # its shipped options, then the name's
+    needs = [what for what, wants in (("decision=critic", options.get("decision") == "critic"),
+                                      ("guard=true", options.get("guard")),
+                                      ("wrinkle=true", options.get("wrinkle"))) if wants]
+    if needs and not row.config.get("critic"):
+        raise InvalidInput(f"{name!r}: {needs[0]} needs a policy with a critic (one "
                            f"trained by an rl job); {base} has none")
+    if own.get("wrinkle") and own.get("decision", "an") != "critic":
+        raise InvalidInput(f"{name!r}: wrinkle=true adds a pair for the critic to score: it "
+                           f"needs decision=critic, not decision={own.get('decision', 'an')}")
 
 
 def _collected(session: Session, job_ids: list[int]) -> None:

@@ -57,6 +57,14 @@ def test_a_round_from_collect_jobs(settings: Settings, db: Database,
     r = sup.post("/api/jobs", json={"kind": "flatten", "params": {
         **common, "policy": f"{IL}?decision=critic"}})
     assert r.status_code == 422 and "needs a policy with a critic" in r.json()["detail"]
+    for option, says in (("wrinkle=true", "wrinkle=true needs a policy with a critic"),
+                         ("guard=true", "guard=true needs a policy with a critic")):
+        r = sup.post("/api/jobs", json={"kind": "flatten", "params": {
+            **common, "policy": f"{IL}?{option}"}})
+        assert r.status_code == 422 and says in r.json()["detail"], r.text
+    r = sup.post("/api/jobs", json={"kind": "flatten", "params": {
+        **common, "policy": "learned/r@1?wrinkle=true&decision=an"}})
+    assert r.status_code == 422 and "needs decision=critic" in r.json()["detail"], r.text
 
     # The dataset is the named jobs' executed steps, and nothing of another job's (the child's
     # flatten job's steps are in the database too).
