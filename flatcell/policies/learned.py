@@ -243,11 +243,8 @@ class LearnedPolicy(Policy):
         """The critic's pick among the AN's pair, the PN-map pair and the top-k pairs: (pair,
         each candidate's pessimistic Q, the candidates). With ``guard``, a best Q that expects
         a loss widens the search to four times as many pairs, then raises NoSafeAction."""
-        pairs = [self._snapped(seen, pred), self._pn_pair(seen, pred)]
-        if self.wrinkle:
-            pairs.append(self.wrinkle_pair(seen))
-        pairs = [p for p in pairs if not self._is_failed(p)] + self._top_pairs(seen, pred,
-                                                                              self.top_k)
+        pairs = [p for p in self._own_pairs(seen, pred) if not self._is_failed(p)] \
+            + self._top_pairs(seen, pred, self.top_k)
         if not pairs:  # every pair has failed: the AN's, as the paper would
             pairs = [self._snapped(seen, pred)]
         q = self.q_values(pred, pairs)
@@ -261,6 +258,12 @@ class LearnedPolicy(Policy):
                     f"the critic expects each of {len(pairs)} pairs to lose coverage (best "
                     f"Q {q.max():+.3f}, the guard's limit {GUARD_Q:+.2f}): not acting")
         return pairs[int(np.argmax(q))], q, pairs
+
+    def _own_pairs(self, seen: Perception, pred: Prediction) -> list[np.ndarray]:
+        """The pairs the critic always scores: the AN's, the PN map's and, with ``wrinkle``,
+        the wrinkle baseline's."""
+        own = [self._snapped(seen, pred), self._pn_pair(seen, pred)]
+        return [*own, self.wrinkle_pair(seen)] if self.wrinkle else own
 
     def wrinkle_pair(self, seen: Perception) -> np.ndarray:
         """The wrinkle baseline's pair as [x_l, y_l, x_r, y_r] (its points are candidates of
@@ -291,10 +294,7 @@ class LearnedPolicy(Policy):
         collect branches try (`worker.branches`)."""
         pred = self.predict(seen)
         out: list[np.ndarray] = []
-        own = [self._snapped(seen, pred), self._pn_pair(seen, pred)]
-        if self.wrinkle:
-            own.append(self.wrinkle_pair(seen))
-        for p in [*own, *self._top_pairs(seen, pred, k)]:
+        for p in [*self._own_pairs(seen, pred), *self._top_pairs(seen, pred, k)]:
             if not any(np.array_equal(p, q) for q in out):
                 out.append(p)
         return out
