@@ -46,7 +46,7 @@ class Shipped:
 SHIPPED = (Shipped("il", 1, MODELS / "il-1.pt"), Shipped("rl", 1, MODELS / "rl-1.pt"),
            Shipped("rl", 2, MODELS / "rl-2.pt"), Shipped("rl", 3, MODELS / "rl-3.pt"),
            Shipped("rl", 4, MODELS / "rl-4.pt"), Shipped("rl", 5, MODELS / "rl-5.pt"),
-           Shipped("rl", 6, MODELS / "rl-6.pt"))
+           Shipped("rl", 6, MODELS / "rl-6.pt"), Shipped("rl", 7, MODELS / "rl-7.pt"))
 
 
 def register_shipped(session: Session, data_dir: Path, *,
