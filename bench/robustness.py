@@ -46,7 +46,7 @@ def run(*, quick: bool = False) -> dict[str, Any]:
 
     policies = _env_list("FLATCELL_BENCH_POLICIES",
                          ["learned/il@1", "learned/rl@2", "learned/rl@3",
-                          "learned/rl@5"])
+                          "learned/rl@5", "learned/rl@7"])
     sets = _env_list("FLATCELL_BENCH_SETS", [CLEAN, *HELD_OUT])
     old = set(_env_list("FLATCELL_BENCH_OLD", ["learned/il@1", "learned/rl@2"]))
     seeds = 1 if quick else int(os.environ.get("FLATCELL_BENCH_SEEDS", "50"))
