@@ -32,14 +32,15 @@ def ship(
         help="RL policies: the parent's shipped name (e.g. learned/rl@1)")] = None,
 ) -> None:
     """Pack a trained policy for the repository: half-precision weights, settings, curves."""
+    from flatcell.jobs.params import decision_fault
     from flatcell.policies.shipped import pack
 
     if decision not in ("an", "pn", "critic"):
         fail(f"unknown decision {decision!r}; use an, pn or critic")
     if pairs not in ("sides", "any"):
         fail(f"unknown pairs {pairs!r}; use sides or any")
-    if wrinkle and decision != "critic":
-        fail("--wrinkle adds a pair for the critic to score: it needs --decision critic")
+    if fault := decision_fault({"decision": decision, "wrinkle": wrinkle}):
+        fail(f"--wrinkle: {fault} (--decision critic)")
     with session() as s:
         size = pack(s, get_settings().data_dir, policy, out,
                     options={"decision": decision, "avoid_repeats": avoid_repeats, "tta": tta,

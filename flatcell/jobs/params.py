@@ -10,6 +10,7 @@ code past this module restates a default."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from typing import Annotated, Any, ClassVar, Literal, TypedDict, cast
 
 from pydantic import (
@@ -129,6 +130,24 @@ def parse_learned(name: str) -> tuple[str, LearnedOptions]:
         options[key] = value if key in ("decision", "pairs") else int(value) \
             if key == "top_k" else value == "true"
     return base, cast(LearnedOptions, options)  # keys and values checked above
+
+
+def needing_a_critic(options: Mapping[str, object]) -> list[str]:
+    """The options set here that only a policy with a critic can take (its own merged with
+    its name's): the critic's decision, its guard and the wrinkle pair."""
+    return [what for what, wants in (("decision=critic", options.get("decision") == "critic"),
+                                     ("guard=true", options.get("guard")),
+                                     ("wrinkle=true", options.get("wrinkle"))) if wants]
+
+
+def decision_fault(options: Mapping[str, object]) -> str | None:
+    """Why these options do not go together, or None: the wrinkle pair is scored only when the
+    critic decides."""
+    decision = options.get("decision", "an")
+    if options.get("wrinkle") and decision != "critic":
+        return (f"wrinkle=true adds a pair for the critic to score: it needs decision=critic, "
+                f"not decision={decision}")
+    return None
 
 
 def _known_policy(name: str) -> str:

@@ -16,6 +16,8 @@ from flatcell.jobs.params import (
     EvaluateParams,
     JobParams,
     RLParams,
+    decision_fault,
+    needing_a_critic,
     parse_learned,
 )
 from flatcell.policies.registry import learned_policy
@@ -45,15 +47,12 @@ def _trained(session: Session, name: str) -> None:
                            f"and version")
     base, options = parse_learned(name)
     own = {**row.config.get("policy", {}), **options}  # its shipped options, then the name's
-    needs = [what for what, wants in (("decision=critic", options.get("decision") == "critic"),
-                                      ("guard=true", options.get("guard")),
-                                      ("wrinkle=true", options.get("wrinkle"))) if wants]
+    needs = needing_a_critic(options)
     if needs and not row.config.get("critic"):
         raise InvalidInput(f"{name!r}: {needs[0]} needs a policy with a critic (one "
                            f"trained by an rl job); {base} has none")
-    if own.get("wrinkle") and own.get("decision", "an") != "critic":
-        raise InvalidInput(f"{name!r}: wrinkle=true adds a pair for the critic to score: it "
-                           f"needs decision=critic, not decision={own.get('decision', 'an')}")
+    if fault := decision_fault(own):
+        raise InvalidInput(f"{name!r}: {fault}")
 
 
 def _collected(session: Session, job_ids: list[int]) -> None:

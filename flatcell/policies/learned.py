@@ -53,6 +53,7 @@ import numpy as np
 import torch
 
 from flatcell.cell import Action
+from flatcell.jobs.params import decision_fault, needing_a_critic
 from flatcell.learning.critic import load_critic
 from flatcell.learning.crop import Crop
 from flatcell.learning.data import crop_for, flip_images, flip_points, preprocess
@@ -103,14 +104,13 @@ class LearnedPolicy(Policy):
         self.pairs: Pairs = own.get("pairs", "sides") if pairs is None else pairs
         self.guard = own.get("guard", False) if guard is None else guard
         self.wrinkle = own.get("wrinkle", False) if wrinkle is None else wrinkle
-        for wants, what in ((self.decision == "critic", "decision=critic"),
-                            (self.guard, "guard=true"), (self.wrinkle, "wrinkle=true")):
-            if wants and self.critic is None:
-                raise ValueError(f"{name} has no critic (only RL policies do): {what} "
-                                 f"needs one")
-        if self.wrinkle and self.decision != "critic":
-            raise ValueError(f"wrinkle=true adds a pair for the critic to score: it needs "
-                             f"decision=critic, not decision={self.decision}")
+        chosen = {"decision": self.decision, "guard": self.guard, "wrinkle": self.wrinkle}
+        needs = needing_a_critic(chosen)
+        if needs and self.critic is None:
+            raise ValueError(f"{name} has no critic (only RL policies do): {needs[0]} "
+                             f"needs one")
+        if fault := decision_fault(chosen):
+            raise ValueError(fault)
         self._detector = WrinkleBaseline()
         self.min_gain = min_gain
         self.repeat_px = repeat_px
